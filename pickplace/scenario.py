@@ -1,0 +1,388 @@
+"""Scenario schema: everything needed to build one simulated pick-and-place station.
+
+In the style of Drake's `examples/hardware_sim`: one `Scenario` dataclass made of
+Drake's own config structs (MultibodyPlantConfig, CameraConfig,
+VisualizationConfig, schema.Transform) where they exist, read from YAML with
+`pydrake.common.yaml.yaml_load_typed`.
+
+Units are SI (metres, radians, seconds, kilograms, newtons). Poses are
+`schema.Transform`s; `X_WO` is object O in world W. The world origin is at the
+Panda's base, on the table top plane (table top at z = 0 by default).
+
+Loading validates what yaml_load_typed does not explain well: every key is
+checked against the schema and every scalar against its type *before* the typed
+load, so an error names the YAML file, the key path (e.g. `objects[2].X_WO`) and
+what was expected. Referenced files (robot model, object meshes or SDFs) must
+exist.
+"""
+import dataclasses
+import difflib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+from pydrake.common.schema import Rotation, Transform
+from pydrake.common.yaml import yaml_load_typed
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.plant import MultibodyPlantConfig
+from pydrake.systems.sensors import CameraConfig
+from pydrake.visualization import VisualizationConfig
+
+from pickplace.objects import library_object_names
+
+PANDA_URDF = "package://drake_models/franka_description/urdf/panda_arm_hand.urdf"
+PANDA_HOME = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
+
+
+class ScenarioError(ValueError):
+    """A scenario file is malformed: the message names the file, the key and what was expected."""
+
+
+def _transform(xyz=(0.0, 0.0, 0.0), rpy_deg=(0.0, 0.0, 0.0), base_frame: str | None = None) -> Transform:
+    t = Transform()
+    t.base_frame = base_frame
+    t.translation = np.asarray(xyz, dtype=float)
+    rotation = Rotation()
+    rotation.value = Rotation.Rpy(deg=np.asarray(rpy_deg, dtype=float))
+    t.rotation = rotation
+    return t
+
+
+def _default_plant_config() -> MultibodyPlantConfig:
+    # SAP is required by PD-controlled actuators and the finger coupler constraint.
+    return MultibodyPlantConfig(time_step=0.002, discrete_contact_approximation="sap",
+                                contact_model="hydroelastic_with_fallback")
+
+
+@dataclass
+class RobotConfig:
+    """The Franka Panda arm and hand, and their joint-level controllers."""
+    model: str = PANDA_URDF
+    # Pose of the Panda base (panda_link0) in world.
+    X_WB: Transform = field(default_factory=_transform)
+    # Arm joint positions panda_joint1..7 at t = 0 [rad].
+    initial_positions: list[float] = field(default_factory=lambda: list(PANDA_HOME))
+    # Distance between the finger pads at t = 0 [m], 0 .. 0.08.
+    initial_hand_width: float = 0.08
+    # PD gains of the arm's joint actuators [N m / rad], [N m s / rad]; gravity is compensated exactly.
+    arm_kp: list[float] = field(default_factory=lambda: [600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0])
+    arm_kd: list[float] = field(default_factory=lambda: [50.0, 50.0, 50.0, 50.0, 20.0, 15.0, 5.0])
+    # PD gains of each finger [N/m], [N s/m] and the grasp force limit per finger [N].
+    hand_kp: float = 2000.0
+    hand_kd: float = 40.0
+    hand_force_limit: float = 40.0
+
+
+@dataclass
+class TableConfig:
+    """A box table; its top face is at `top_z`."""
+    size: list[float] = field(default_factory=lambda: [1.4, 1.6, 0.05])  # x, y, thickness [m]
+    center_xy: list[float] = field(default_factory=lambda: [0.35, 0.0])  # [m] in world
+    top_z: float = 0.0
+    friction: float = 0.6
+    color: list[float] = field(default_factory=lambda: [0.72, 0.58, 0.42, 1.0])
+
+
+@dataclass
+class BinConfig:
+    """An open box that picked objects are dropped into; it stands on the table."""
+    enabled: bool = True
+    # Pose of the bin frame (centre of the bin floor's bottom face) in world.
+    X_WB: Transform = field(default_factory=lambda: _transform((0.2, -0.5, 0.0)))
+    inner_size: list[float] = field(default_factory=lambda: [0.36, 0.30, 0.12])  # x, y, wall height [m]
+    wall_thickness: float = 0.01
+    friction: float = 0.6
+    color: list[float] = field(default_factory=lambda: [0.25, 0.35, 0.55, 1.0])
+
+
+@dataclass
+class ObjectConfig:
+    """One object: a library name (`models/objects`), or a path to an SDF/URDF or a mesh."""
+    name: str = ""
+    model: str = ""
+    X_WO: Transform = field(default_factory=_transform)
+    # Mass for a user mesh [kg]; library objects and SDF/URDF files carry their own.
+    mass_kg: typing.Optional[float] = None
+
+
+@dataclass
+class DepthNoiseConfig:
+    """Gaussian noise added to the depth image [m], clipped at +-clip; seeded by the scenario."""
+    sigma: float = 0.0
+    clip: float = 0.005
+
+
+@dataclass
+class LookAt:
+    """Camera placement by eye and target points in world [m]; up is world +z."""
+    eye: list[float] = field(default_factory=lambda: [1.2, 0.0, 0.6])
+    target: list[float] = field(default_factory=lambda: [0.5, 0.0, 0.0])
+
+
+@dataclass
+class RgbdCameraConfig:
+    """A tripod RGB-D camera: Drake's CameraConfig plus depth noise and an optional look-at pose."""
+    config: CameraConfig = field(default_factory=lambda: CameraConfig(depth=True, label=True))
+    # When set, replaces config.X_PB (with the world as parent).
+    look_at: typing.Optional[LookAt] = None
+    depth_noise: DepthNoiseConfig = field(default_factory=DepthNoiseConfig)
+
+
+@dataclass
+class GraspGeneratorConfig:
+    """Which grasp generator to use; filled by the grasping issues."""
+    kind: str = "contact_graspnet"  # contact_graspnet | antipodal
+    checkpoint: str = ""  # empty: the shipped checkpoint
+    score_threshold: float = 0.23
+    max_grasps: int = 150
+    local_regions: bool = True
+
+
+@dataclass
+class PlannerConfig:
+    """Motion planner settings; filled by the planning issue."""
+    pregrasp_distance: float = 0.10  # [m] back along the approach
+    lift_height: float = 0.15  # [m]
+    min_clearance: float = 0.01  # [m]
+    time_limit: float = 5.0  # [s] per planning query
+
+
+@dataclass
+class Scenario:
+    """One simulated station and what happens in it."""
+    # Simulated time for `pickplace run` [s].
+    simulation_duration: float = 2.0
+    random_seed: int = 0
+    plant_config: MultibodyPlantConfig = field(default_factory=_default_plant_config)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    table: TableConfig = field(default_factory=TableConfig)
+    bin: BinConfig = field(default_factory=BinConfig)
+    objects: list[ObjectConfig] = field(default_factory=list)
+    cameras: list[RgbdCameraConfig] = field(default_factory=list)
+    visualization: VisualizationConfig = field(
+        default_factory=lambda: VisualizationConfig(publish_contacts=False, publish_inertia=False,
+                                                    publish_proximity=False))
+    grasp_generator: GraspGeneratorConfig = field(default_factory=GraspGeneratorConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    # Folder of the YAML file; relative paths in it are resolved against this. Not a YAML key:
+    # load_scenario sets it on the instance.
+    base_dir: typing.ClassVar[Path] = Path(".")
+
+
+# ----------------------------------------------------------------------------------------------
+# Loading and validation.
+
+
+class _TagTolerantLoader(yaml.SafeLoader):
+    """Reads Drake's YAML tags (!Rpy, !FovDegrees, ...) as a mapping with a `_tag` entry."""
+
+
+def _construct_tagged(loader, tag_suffix, node):
+    if isinstance(node, yaml.MappingNode):
+        value = loader.construct_mapping(node, deep=True)
+    elif isinstance(node, yaml.SequenceNode):
+        value = {"_items": loader.construct_sequence(node, deep=True)}
+    else:
+        value = {"_scalar": loader.construct_scalar(node)}
+    value["_tag"] = tag_suffix
+    return value
+
+
+_TagTolerantLoader.add_multi_constructor("!", _construct_tagged)
+
+
+def _schema_fields(schema) -> dict[str, typing.Any] | None:
+    """Field name -> type for a dataclass or a pydrake serializable struct, else None."""
+    if dataclasses.is_dataclass(schema):
+        hints = typing.get_type_hints(schema)
+        return {f.name: hints[f.name] for f in dataclasses.fields(schema)}
+    fields = getattr(schema, "__fields__", None)
+    if isinstance(fields, tuple) and all(hasattr(f, "name") for f in fields):
+        return {f.name: f.type for f in fields}
+    return None
+
+
+def _type_name(tp) -> str:
+    return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
+
+
+def _check(value, tp, where: str, errors: list[str]) -> None:
+    """Appends to `errors` a message per mismatch between raw YAML `value` and type `tp`."""
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+        non_none = [a for a in args if a is not type(None)]
+        if value is None and len(non_none) < len(args):
+            return
+        if len(non_none) == 1:
+            _check(value, non_none[0], where, errors)
+        # Variants (e.g. rotation, focal length) are left to yaml_load_typed.
+        return
+    if origin is list:
+        if not isinstance(value, list):
+            errors.append(f"{where}: expected a list of {_type_name(args[0]) if args else 'values'}, "
+                          f"got {value!r}")
+            return
+        for i, item in enumerate(value):
+            _check(item, args[0] if args else typing.Any, f"{where}[{i}]", errors)
+        return
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            errors.append(f"{where}: expected a number, got {value!r}")
+        return
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            errors.append(f"{where}: expected an integer, got {value!r}")
+        return
+    if tp is bool:
+        if not isinstance(value, bool):
+            errors.append(f"{where}: expected true or false, got {value!r}")
+        return
+    if tp is str:
+        if not isinstance(value, str):
+            errors.append(f"{where}: expected a string, got {value!r}")
+        return
+    fields = _schema_fields(tp)
+    if fields is None:
+        return
+    if not isinstance(value, dict):
+        errors.append(f"{where}: expected a mapping ({_type_name(tp)}), got {value!r}")
+        return
+    for key, item in value.items():
+        if key == "_tag":
+            continue
+        if key not in fields:
+            close = difflib.get_close_matches(str(key), list(fields), n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else ""
+            errors.append(f"{where + '.' if where else ''}{key}: unknown key{hint}; "
+                          f"{_type_name(tp)} has keys {sorted(fields)}")
+            continue
+        _check(item, fields[key], f"{where + '.' if where else ''}{key}", errors)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Reads and validates a scenario YAML file; raises ScenarioError naming file and key."""
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError(f"{path}: scenario file not found")
+    try:
+        raw = yaml.load(path.read_text(), Loader=_TagTolerantLoader)
+    except yaml.YAMLError as e:
+        raise ScenarioError(f"{path}: not valid YAML: {e}") from None
+    if not isinstance(raw, dict):
+        raise ScenarioError(f"{path}: expected a mapping of scenario keys at the top level, got {raw!r}")
+    errors: list[str] = []
+    _check(raw, Scenario, "", errors)
+    if errors:
+        raise ScenarioError(f"{path}: " + "; ".join(errors))
+    try:
+        scenario = yaml_load_typed(schema=Scenario, filename=str(path), defaults=Scenario())
+    except Exception as e:  # Drake raises RuntimeError / ValueError / TypeError with its own wording.
+        raise ScenarioError(f"{path}: {e}") from None
+    scenario.base_dir = path.resolve().parent
+    validate_scenario(scenario, source=str(path))
+    return scenario
+
+
+def _fail(source: str, key: str, message: str):
+    raise ScenarioError(f"{source}: {key}: {message}")
+
+
+def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
+    """Semantic checks (sizes, ranges, unique names, files exist); raises ScenarioError."""
+    robot = scenario.robot
+    if len(robot.initial_positions) != 7:
+        _fail(source, "robot.initial_positions",
+              f"expected 7 joint positions [rad], got {len(robot.initial_positions)}")
+    for key in ("arm_kp", "arm_kd"):
+        if len(getattr(robot, key)) != 7:
+            _fail(source, f"robot.{key}", f"expected 7 gains, got {len(getattr(robot, key))}")
+    if not 0.0 <= robot.initial_hand_width <= 0.08:
+        _fail(source, "robot.initial_hand_width", f"expected 0 .. 0.08 m, got {robot.initial_hand_width}")
+    if robot.hand_force_limit <= 0:
+        _fail(source, "robot.hand_force_limit", f"expected > 0 N, got {robot.hand_force_limit}")
+    if not robot.model.startswith("package://") and not _resolve_path(robot.model, scenario).is_file():
+        _fail(source, "robot.model", f"file not found: {_resolve_path(robot.model, scenario)}")
+    if scenario.simulation_duration <= 0:
+        _fail(source, "simulation_duration", f"expected > 0 s, got {scenario.simulation_duration}")
+    if scenario.plant_config.time_step <= 0:
+        _fail(source, "plant_config.time_step",
+              f"expected a discrete plant (time_step > 0 s), got {scenario.plant_config.time_step}")
+    if len(scenario.table.size) != 3 or min(scenario.table.size) <= 0:
+        _fail(source, "table.size", f"expected 3 positive lengths [m], got {scenario.table.size}")
+    if len(scenario.bin.inner_size) != 3 or min(scenario.bin.inner_size) <= 0:
+        _fail(source, "bin.inner_size", f"expected 3 positive lengths [m], got {scenario.bin.inner_size}")
+    names: set[str] = set()
+    for i, obj in enumerate(scenario.objects):
+        key = f"objects[{i}]"
+        if not obj.name:
+            _fail(source, f"{key}.name", "expected a non-empty, unique object name")
+        if obj.name in names or obj.name in ("panda", "table", "bin"):
+            _fail(source, f"{key}.name", f"name '{obj.name}' is already used; names must be unique")
+        names.add(obj.name)
+        if not obj.model:
+            _fail(source, f"{key}.model",
+                  f"expected a library object ({', '.join(library_object_names())}) or a path to an "
+                  f".sdf/.urdf/.obj/.stl/.ply file")
+        _check_object_model(obj.model, scenario, source, f"{key}.model")
+    camera_names: set[str] = set()
+    for i, cam in enumerate(scenario.cameras):
+        key = f"cameras[{i}]"
+        c = cam.config
+        if c.name in camera_names:
+            _fail(source, f"{key}.config.name", f"camera name '{c.name}' is used twice")
+        camera_names.add(c.name)
+        if not c.depth:
+            _fail(source, f"{key}.config.depth", "an RGB-D camera needs depth: true")
+        if not 0 < c.z_near < c.z_far:
+            _fail(source, f"{key}.config.z_near/z_far",
+                  f"expected 0 < z_near < z_far [m], got {c.z_near}, {c.z_far}")
+        if cam.depth_noise.sigma < 0 or cam.depth_noise.clip < 0:
+            _fail(source, f"{key}.depth_noise", "expected sigma >= 0 and clip >= 0 [m]")
+        if cam.look_at is not None and np.allclose(cam.look_at.eye, cam.look_at.target):
+            _fail(source, f"{key}.look_at", "eye and target coincide")
+    if scenario.grasp_generator.kind not in ("contact_graspnet", "antipodal"):
+        _fail(source, "grasp_generator.kind",
+              f"expected contact_graspnet or antipodal, got '{scenario.grasp_generator.kind}'")
+
+
+MODEL_SUFFIXES = (".sdf", ".urdf", ".obj", ".stl", ".ply")
+
+
+def _check_object_model(model: str, scenario: "Scenario", source: str, key: str) -> None:
+    """A library name, or an existing file with a supported suffix (nothing is built here)."""
+    names = library_object_names()
+    if model in names:
+        return
+    looks_like_path = any(c in model for c in "/\\.")
+    if not looks_like_path:
+        close = difflib.get_close_matches(model, names, n=3)
+        _fail(source, key, f"unknown library object '{model}'"
+              + (f" (did you mean {', '.join(close)}?)" if close else "")
+              + f"; library objects: {', '.join(names)}; or give a path to a {'/'.join(MODEL_SUFFIXES)} file")
+    path = _resolve_path(model, scenario)
+    if path.suffix.lower() not in MODEL_SUFFIXES:
+        _fail(source, key, f"'{model}' has suffix '{path.suffix}', expected one of {', '.join(MODEL_SUFFIXES)}")
+    if not path.is_file():
+        _fail(source, key, f"file not found: {path}")
+
+
+def _resolve_path(path: str, scenario: "Scenario") -> Path:
+    p = Path(path).expanduser()
+    return p if p.is_absolute() else scenario.base_dir / p
+
+
+def look_at(eye, target) -> RigidTransform:
+    """X_WC of a camera at `eye` looking at `target` (Drake camera: +z forward, +x right, +y down)."""
+    eye = np.asarray(eye, float)
+    z = np.asarray(target, float) - eye
+    z /= np.linalg.norm(z)
+    up = np.array([0.0, 0.0, 1.0])
+    if abs(z @ up) > 0.999:  # looking straight down or up: pick world +x as the image's "down"
+        up = np.array([1.0, 0.0, 0.0])
+    x = np.cross(z, up)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    return RigidTransform(RotationMatrix(np.column_stack([x, y, z])), eye)
