@@ -8,7 +8,7 @@ from grasping.contact_graspnet.model import ContactGraspNetConfig, SetAbstractio
 from grasping.synthetic import table_top_cloud
 
 
-def small_config(**overrides) -> ContactGraspNetConfig:
+def _small_config(**overrides) -> ContactGraspNetConfig:
     """A narrow, shallow variant of the paper's network for fast tests."""
     kwargs = dict(
         n_points=1024,
@@ -38,7 +38,7 @@ def scene_cloud():
     return table_top_cloud(n_points=20000, seed=0)
 
 
-def randomise_batch_norm(model: torch.nn.Module, seed: int = 0) -> None:
+def _randomise_batch_norm(model: torch.nn.Module, seed: int = 0) -> None:
     """Give every batch norm non-trivial running statistics and affine parameters."""
     g = torch.Generator().manual_seed(seed)
     for m in model.modules():
@@ -48,3 +48,15 @@ def randomise_batch_norm(model: torch.nn.Module, seed: int = 0) -> None:
             m.running_var.copy_(torch.rand(n, generator=g) * 1.5 + 0.5)
             m.weight.data.copy_(torch.rand(n, generator=g) + 0.5)
             m.bias.data.copy_(torch.rand(n, generator=g) * 0.2 - 0.1)
+
+
+@pytest.fixture
+def small_config():
+    """Factory of a small network configuration (keyword overrides allowed)."""
+    return _small_config
+
+
+@pytest.fixture
+def randomise_batch_norm():
+    """Function that randomises the batch-norm statistics of a module."""
+    return _randomise_batch_norm

@@ -1,0 +1,150 @@
+"""Contact-GraspNet as a grasp generator: point cloud (camera frame C) -> GraspSet of X_CG.
+
+Pipeline (paper, Sec. IV-A): drop non-finite points, optionally crop a local region around each segment
+(a cube of edge clip(2 x largest extent, 0.3, 0.6) m about its centroid), resample (seeded) to the
+network's point count, centre at the mean, run the network in eval mode, rebuild 6-DoF grasps, then select:
+contacts with score > 0.23 (0.19 for a segment with fewer than ``min_grasps``), farthest-point-sampled
+down to at most 150 per segment (or per scene). With segments, a grasp belongs to the segment of its
+contact point, and grasps on no segment (id < 0) are dropped.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from grasping.contact_graspnet import ops
+from grasping.contact_graspnet import representation as rep
+from grasping.contact_graspnet.model import ContactGraspNet
+from grasping.types import GraspSet
+
+
+class ContactGraspNetGenerator:
+    """Grasp generator around a trained :class:`ContactGraspNet` (see the module docstring)."""
+
+    def __init__(self, model: ContactGraspNet, device: str | torch.device = "cpu", score_threshold: float = 0.23,
+                 fallback_threshold: float = 0.19, max_grasps: int = 150, min_grasps: int = 5,
+                 min_points: int = 50):
+        if not 0.0 <= fallback_threshold <= score_threshold <= 1.0:
+            raise ValueError("need 0 <= fallback_threshold <= score_threshold <= 1, got "
+                             f"{fallback_threshold} and {score_threshold}")
+        if max_grasps < 1 or min_grasps < 0 or min_points < 1:
+            raise ValueError("max_grasps and min_points must be >= 1 and min_grasps >= 0")
+        self.device = torch.device(device)
+        self.model = model.to(self.device).eval()
+        self.score_threshold = score_threshold
+        self.fallback_threshold = fallback_threshold
+        self.max_grasps = max_grasps
+        self.min_grasps = min_grasps
+        self.min_points = min_points
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path | None = None, device: str | torch.device = "cpu",
+                        **kwargs) -> ContactGraspNetGenerator:
+        """A generator around ``ContactGraspNet.from_checkpoint(path)`` (None: the shipped default)."""
+        return cls(ContactGraspNet.from_checkpoint(path, map_location=device), device, **kwargs)
+
+    def predict(self, points_C: np.ndarray, segments: np.ndarray | None = None, local_regions: bool = False,
+                seed: int = 0, frame: str = "C") -> GraspSet:
+        """Grasps X_CG for a cloud ``points_C`` (N, 3) in metres; ``segments`` (N,) integer ids, -1 = none.
+
+        Non-finite points are ignored; a cloud with fewer than ``min_points`` finite points gives an empty
+        set. ``local_regions`` (needs segments) runs the network once per segment on its local region.
+        The result is sorted by score, highest first.
+        """
+        points, segs = _validated(points_C, segments, local_regions)
+        finite = np.isfinite(points).all(axis=1)
+        points = points[finite]
+        segs = segs[finite] if segs is not None else None
+        if len(points) < self.min_points:
+            return GraspSet.empty(frame)
+        parts = []
+        if segs is None:
+            grasps, idx = self.run_network(points, seed)
+            parts.append(self._select(grasps, np.full(len(idx), -1), None, frame))
+        elif not local_regions:
+            grasps, idx = self.run_network(points, seed)
+            on = segs[idx]
+            parts += [self._select(grasps, on, s, frame) for s in np.unique(segs[segs >= 0])]
+        else:
+            for s in np.unique(segs[segs >= 0]):
+                region = np.flatnonzero(local_region_mask(points, points[segs == s]))
+                if len(region) < self.min_points:
+                    continue
+                grasps, idx = self.run_network(points[region], seed + int(s))
+                parts.append(self._select(grasps, segs[region][idx], s, frame))
+        parts = [p for p in parts if len(p)]
+        if not parts:
+            return GraspSet.empty(frame)
+        return GraspSet(np.concatenate([p.X for p in parts]), np.concatenate([p.widths for p in parts]),
+                        np.concatenate([p.scores for p in parts]), np.concatenate([p.contacts for p in parts]),
+                        np.concatenate([p.segment_ids for p in parts]), frame).sorted_by_score()
+
+    def run_network(self, points: np.ndarray, seed: int) -> tuple[GraspSet, np.ndarray]:
+        """All M raw predictions for finite ``points`` (N, 3), and each contact's index into ``points``."""
+        rng = np.random.default_rng(seed)
+        n_in, n = len(points), self.model.config.n_points
+        if n_in >= n:
+            chosen = rng.choice(n_in, n, replace=False)
+        else:
+            chosen = np.concatenate([rng.permutation(n_in), rng.choice(n_in, n - n_in, replace=True)])
+        sample = points[chosen]
+        mean = sample.mean(axis=0)
+        x = torch.from_numpy((sample - mean).astype(np.float32))[None].to(self.device)
+        self.model.eval()
+        with torch.inference_mode():
+            out = self.model(x)
+            X, widths = rep.predicted_grasps(out.points, out.z1, out.z2, out.width_logits)
+            scores = torch.sigmoid(out.score_logits)
+        X = X[0].double().cpu().numpy()
+        X[:, :3, 3] += mean
+        contacts = out.points[0].double().cpu().numpy() + mean
+        idx = chosen[out.indices[0].cpu().numpy()]
+        grasps = GraspSet(X, widths[0].double().cpu().numpy(), scores[0].double().cpu().numpy(), contacts,
+                          np.full(len(idx), -1), "C")
+        return grasps, idx
+
+    def _select(self, grasps: GraspSet, on_segment: np.ndarray, segment: int | None, frame: str) -> GraspSet:
+        member = np.ones(len(grasps), bool) if segment is None else on_segment == segment
+        keep = member & (grasps.scores > self.score_threshold)
+        if keep.sum() < self.min_grasps:
+            keep = member & (grasps.scores > self.fallback_threshold)
+        idx = np.flatnonzero(keep)
+        idx = idx[np.argsort(-grasps.scores[idx], kind="stable")]
+        if len(idx) > self.max_grasps:
+            contacts = torch.from_numpy(grasps.contacts[idx])[None]
+            idx = idx[ops.fps_torch(contacts, self.max_grasps)[0].numpy()]
+        chosen = grasps.select(idx)
+        ids = np.full(len(idx), -1 if segment is None else int(segment))
+        return GraspSet(chosen.X, chosen.widths, chosen.scores, chosen.contacts, ids, frame)
+
+
+def local_region_mask(points: np.ndarray, segment_points: np.ndarray) -> np.ndarray:
+    """(N,) mask of ``points`` inside the axis-aligned cube of edge clip(2 x extent, 0.3, 0.6) m centred on
+    the segment's centroid (extent = largest side of the segment's bounding box)."""
+    centre = segment_points.mean(axis=0)
+    extent = (segment_points.max(axis=0) - segment_points.min(axis=0)).max()
+    half = np.clip(2 * extent, 0.3, 0.6) / 2
+    return np.all(np.abs(points - centre) <= half, axis=1)
+
+
+def _validated(points_C: np.ndarray, segments: np.ndarray | None, local_regions: bool
+               ) -> tuple[np.ndarray, np.ndarray | None]:
+    points = np.asarray(points_C)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"points_C must have shape (N, 3), got {points.shape}")
+    if not np.issubdtype(points.dtype, np.number) or np.iscomplexobj(points):
+        raise ValueError(f"points_C must be real numbers, got dtype {points.dtype}")
+    points = points.astype(np.float64)
+    if segments is None:
+        if local_regions:
+            raise ValueError("local_regions=True needs per-point segments")
+        return points, None
+    segs = np.asarray(segments)
+    if segs.shape != (len(points),):
+        raise ValueError(f"segments must have shape ({len(points)},) like points_C, got {segs.shape}")
+    if len(segs) and not np.issubdtype(segs.dtype, np.integer):
+        raise ValueError(f"segments must be integer ids, got dtype {segs.dtype}")
+    return points, segs.astype(np.int64)

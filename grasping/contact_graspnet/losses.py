@@ -1,0 +1,108 @@
+"""Contact-GraspNet training losses: top-k score BCE, score-weighted ADD-S, weighted width-bin BCE.
+
+All poses are X_CG in the network's input frame C (metres); see :mod:`.representation`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+from grasping import gripper
+from grasping.contact_graspnet import representation as rep
+from grasping.contact_graspnet.model import ContactGraspNetOutput
+
+Tensor = torch.Tensor
+
+
+@dataclass
+class GraspTargets:
+    """Labels at the M predicted points of each cloud: positive (B, M) bool, X (B, M, 4, 4) the label grasp
+    re-anchored at the point (ignored at negatives), widths (B, M) contact widths in metres."""
+
+    positive: Tensor
+    X: Tensor
+    widths: Tensor
+
+    @classmethod
+    def at_points(cls, positive: Tensor, X: Tensor, widths: Tensor, indices: Tensor) -> GraspTargets:
+        """Pick per-input-point labels (B, N), (B, N, 4, 4), (B, N) at the network's output indices (B, M)."""
+        rows = torch.arange(indices.shape[0], device=indices.device)[:, None]
+        return cls(positive[rows, indices], X[rows, indices], widths[rows, indices])
+
+
+@dataclass(frozen=True)
+class LossWeights:
+    """Weights of the total loss (paper: 1, 10, 1) and the number of hardest score terms kept per cloud."""
+
+    score: float = 1.0
+    add_s: float = 10.0
+    width: float = 1.0
+    top_k: int = 512
+
+
+def score_loss(score_logits: Tensor, positive: Tensor, top_k: int) -> Tensor:
+    """Mean of the top_k largest per-point binary cross-entropies of each cloud (B, M), over the batch."""
+    bce = F.binary_cross_entropy_with_logits(score_logits, positive.to(score_logits.dtype), reduction="none")
+    return bce.topk(min(top_k, bce.shape[-1]), dim=-1).values.mean()
+
+
+def control_points(X: Tensor, symmetric: bool = False) -> Tensor:
+    """The five gripper control points (..., 5, 3) of the poses X (..., 4, 4)."""
+    v = gripper.SYMMETRIC_CONTROL_POINTS_G if symmetric else gripper.CONTROL_POINTS_G
+    v = torch.as_tensor(v, dtype=X.dtype, device=X.device)
+    return v @ X[..., :3, :3].transpose(-1, -2) + X[..., None, :3, 3]
+
+
+def add_s_loss(out: ContactGraspNetOutput, targets: GraspTargets) -> Tensor:
+    """Score-weighted ADD-S over positive points.
+
+    For each positive point, the predicted grasp (its rotation from z1, z2; its translation with the label
+    width, the binned width being supervised by the width loss) is compared with every positive label
+    grasp of the same cloud, in both symmetric forms; the mean control-point distance to the nearest one,
+    times the predicted probability, is averaged over all positive points of the batch.
+    """
+    total = out.z1.new_zeros(())
+    n_positive = 0
+    for i in range(out.z1.shape[0]):
+        pos = targets.positive[i]
+        if not pos.any():
+            continue
+        b, a = rep.baseline_and_approach(out.z1[i, pos], out.z2[i, pos])
+        X_pred = rep.grasp_poses(out.points[i, pos].to(b.dtype), b, a, targets.widths[i, pos].to(b.dtype))
+        X_gt = targets.X[i, pos].to(b.dtype)
+        pred = control_points(X_pred)
+        distances = []
+        for symmetric in (False, True):
+            gt = control_points(X_gt, symmetric)
+            d = sum(torch.cdist(pred[:, k], gt[:, k]) for k in range(pred.shape[1])) / pred.shape[1]
+            distances.append(d)
+        nearest = torch.minimum(*distances).min(dim=1).values
+        total = total + (torch.sigmoid(out.score_logits[i, pos]) * nearest).sum()
+        n_positive += int(pos.sum())
+    return total / max(n_positive, 1)
+
+
+def width_loss(width_logits: Tensor, targets: GraspTargets) -> Tensor:
+    """Bin-weighted multi-label BCE of the width logits (B, M, 10) at positive points."""
+    pos = targets.positive
+    if not pos.any():
+        return width_logits.sum() * 0.0
+    logits = width_logits[pos]
+    labels = rep.width_bin_labels(targets.widths[pos].to(logits.dtype))
+    weights = torch.as_tensor(gripper.WIDTH_BIN_WEIGHTS, dtype=logits.dtype, device=logits.device)
+    return (F.binary_cross_entropy_with_logits(logits, labels, reduction="none") * weights).mean()
+
+
+def contact_graspnet_loss(out: ContactGraspNetOutput, targets: GraspTargets,
+                          weights: LossWeights = LossWeights()) -> dict[str, Tensor]:
+    """{"score", "add_s", "width", "total"}: the three terms and their weighted sum."""
+    terms = {
+        "score": score_loss(out.score_logits, targets.positive, weights.top_k),
+        "add_s": add_s_loss(out, targets),
+        "width": width_loss(out.width_logits, targets),
+    }
+    terms["total"] = weights.score * terms["score"] + weights.add_s * terms["add_s"] + weights.width * terms["width"]
+    return terms

@@ -1,0 +1,335 @@
+"""Contact-GraspNet network: a PointNet++ multi-scale-grouping U-net with four per-point heads.
+
+Input: points (B, N, 3) in metres, in any frame (inference centres the cloud at its mean first).
+Output, for the M farthest points of the first set-abstraction level: a grasp-success logit, two
+direction vectors z1 (baseline) and z2 (approach), both in the input frame, and 10 width-bin logits.
+
+CPU inference path (eval mode without autograd): batch norm is folded into the linear layers, each grouped
+MLP's first layer is evaluated once per point before grouping (it is linear in [offset, feature], so
+W [p_j - c, f_j] = (W_p p_j + W_f f_j) - W_p c), and the grouped rows run through the remaining layers in
+cache-sized blocks with max-pooling per block. The training path evaluates the same function unfused.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from grasping.contact_graspnet import ops
+
+Tensor = torch.Tensor
+
+N_WIDTH_BINS = 10
+
+
+@dataclass(frozen=True)
+class SetAbstractionConfig:
+    """One multi-scale set-abstraction level: centroids, and per branch a radius (m), a sample count, an MLP."""
+
+    n_centroids: int
+    radii: tuple[float, ...]
+    n_samples: tuple[int, ...]
+    mlps: tuple[tuple[int, ...], ...]
+
+
+PAPER_SET_ABSTRACTION = (
+    SetAbstractionConfig(2048, (0.02, 0.04, 0.08), (32, 64, 128), ((32, 32, 64), (64, 64, 128), (64, 96, 128))),
+    SetAbstractionConfig(512, (0.04, 0.08, 0.16), (64, 64, 128), ((64, 64, 128), (128, 128, 256), (128, 128, 256))),
+    SetAbstractionConfig(128, (0.08, 0.16, 0.32), (64, 64, 128), ((64, 64, 128), (128, 128, 256), (128, 128, 256))),
+)
+
+
+@dataclass(frozen=True)
+class ContactGraspNetConfig:
+    """Network shape; the defaults are the paper's configuration.
+
+    ``fp_mlps`` run coarse to fine, one per set-abstraction level (the first merges the global feature).
+    """
+
+    n_points: int = 20000
+    set_abstraction: tuple[SetAbstractionConfig, ...] = PAPER_SET_ABSTRACTION
+    global_mlp: tuple[int, ...] = (256, 512, 1024)
+    fp_mlps: tuple[tuple[int, ...], ...] = ((256, 256), (256, 128), (128, 128, 128))
+    head_hidden: int = 128
+    head_dropout: float = 0.3
+
+    def __post_init__(self) -> None:
+        levels = self.set_abstraction
+        if not levels:
+            raise ValueError("ContactGraspNetConfig needs at least one set-abstraction level")
+        previous = self.n_points
+        for i, level in enumerate(levels):
+            if not 1 <= level.n_centroids <= previous:
+                raise ValueError(f"set_abstraction[{i}].n_centroids={level.n_centroids} must lie in [1, {previous}]")
+            previous = level.n_centroids
+            if not (len(level.radii) == len(level.n_samples) == len(level.mlps) >= 1):
+                raise ValueError(f"set_abstraction[{i}] needs as many radii, n_samples and mlps (>= 1)")
+            if any(r <= 0 for r in level.radii) or any(k < 1 for k in level.n_samples):
+                raise ValueError(f"set_abstraction[{i}]: radii must be > 0 and n_samples >= 1")
+            if any(not mlp or min(mlp) < 1 for mlp in level.mlps):
+                raise ValueError(f"set_abstraction[{i}]: every MLP needs >= 1 layer of width >= 1")
+        if len(self.fp_mlps) != len(levels):
+            raise ValueError(f"need one fp_mlps entry per set-abstraction level ({len(levels)}), "
+                             f"got {len(self.fp_mlps)}")
+        if not self.global_mlp or any(not mlp for mlp in self.fp_mlps) or self.head_hidden < 1:
+            raise ValueError("global_mlp, every fp_mlps entry and head_hidden must be non-empty / positive")
+        if not 0.0 <= self.head_dropout < 1.0:
+            raise ValueError(f"head_dropout must lie in [0, 1), got {self.head_dropout}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain nested dict/list/number form (stored in checkpoints)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ContactGraspNetConfig:
+        """Inverse of :meth:`to_dict`; unknown or missing keys raise ValueError naming them."""
+        _check_keys(data, cls, "config")
+        levels = []
+        for i, level in enumerate(data["set_abstraction"]):
+            _check_keys(level, SetAbstractionConfig, f"config.set_abstraction[{i}]")
+            levels.append(SetAbstractionConfig(
+                int(level["n_centroids"]), tuple(float(r) for r in level["radii"]),
+                tuple(int(k) for k in level["n_samples"]), tuple(tuple(int(c) for c in m) for m in level["mlps"])))
+        return cls(
+            n_points=int(data["n_points"]), set_abstraction=tuple(levels),
+            global_mlp=tuple(int(c) for c in data["global_mlp"]),
+            fp_mlps=tuple(tuple(int(c) for c in m) for m in data["fp_mlps"]),
+            head_hidden=int(data["head_hidden"]), head_dropout=float(data["head_dropout"]))
+
+
+def _check_keys(data: Any, cls: type, where: str) -> None:
+    if not isinstance(data, dict):
+        raise ValueError(f"{where} must be a dict, got {type(data).__name__}")
+    expected = {f.name for f in dataclasses.fields(cls)}
+    if set(data) != expected:
+        missing, extra = sorted(expected - set(data)), sorted(set(data) - expected)
+        raise ValueError(f"{where}: missing keys {missing}, unexpected keys {extra}")
+
+
+@dataclass
+class Geometry:
+    """Sampling and grouping of one forward pass (no learned parameters).
+
+    xyz[0] is the input (B, N, 3); xyz[i] (B, M_i, 3) are the centroids of level i, ``centroid_index[i-1]``
+    their indices into level i-1. ``groups[i-1][j]`` (B, M_i, K_j) are branch j's neighbour indices into
+    level i-1. ``interpolation[i-1]`` (idx, weight) maps level i+1 features onto level i (i = 1..L-1) and
+    the last entry maps the single global feature onto level L.
+    """
+
+    xyz: list[Tensor]
+    centroid_index: list[Tensor]
+    groups: list[list[Tensor]] = field(default_factory=list)
+    interpolation: list[tuple[Tensor, Tensor]] = field(default_factory=list)
+
+
+@dataclass
+class ContactGraspNetOutput:
+    """Per-point predictions at the M contact candidates (first-level centroids), input frame.
+
+    points (B, M, 3) m; indices (B, M) into the input cloud; score_logits (B, M); z1, z2 (B, M, 3)
+    unnormalised baseline / approach directions; width_logits (B, M, 10).
+    """
+
+    points: Tensor
+    indices: Tensor
+    score_logits: Tensor
+    z1: Tensor
+    z2: Tensor
+    width_logits: Tensor
+
+
+class PointMLP(nn.Module):
+    """Shared per-point MLP on rows (R, C): (Linear without bias -> BatchNorm1d -> ReLU) per layer."""
+
+    def __init__(self, c_in: int, widths: tuple[int, ...]):
+        super().__init__()
+        dims = (c_in, *widths)
+        self.linears = nn.ModuleList(nn.Linear(a, b, bias=False) for a, b in zip(dims[:-1], dims[1:]))
+        self.norms = nn.ModuleList(nn.BatchNorm1d(b) for b in widths)
+
+    def forward(self, x: Tensor) -> Tensor:
+        for linear, norm in zip(self.linears, self.norms, strict=True):
+            x = torch.relu(norm(linear(x)))
+        return x
+
+    def folded(self) -> list[tuple[Tensor, Tensor]]:
+        """(W, b) per layer with batch norm's running statistics folded in: relu(x W^T + b)."""
+        layers = []
+        for linear, norm in zip(self.linears, self.norms, strict=True):
+            scale = norm.weight / torch.sqrt(norm.running_var + norm.eps)
+            layers.append((linear.weight * scale[:, None], norm.bias - norm.running_mean * scale))
+        return layers
+
+
+class GroupedMLP(PointMLP):
+    """PointNet++ grouped MLP: input rows [p_j - c, f_j] for each neighbour j of centroid c, max-pooled."""
+
+    def __init__(self, c_feat: int, widths: tuple[int, ...]):
+        super().__init__(3 + c_feat, widths)
+
+    def forward(self, xyz: Tensor, feats: Tensor | None, centroids: Tensor, idx: Tensor, fused: bool,
+                chunk_rows: int) -> Tensor:
+        """xyz (B, N, 3), feats (B, N, C) or None, centroids (B, M, 3), idx (B, M, K) -> (B, M, C_out)."""
+        b, m, k = idx.shape
+        flat = ops.flat_index(idx, xyz.shape[1]).reshape(b * m, k)
+        if fused:
+            return self._fused(xyz, feats, centroids, flat, chunk_rows).view(b, m, -1)
+        w = self.linears[0].weight
+        per_point = xyz.reshape(-1, 3) @ w[:, :3].T
+        if feats is not None:
+            per_point = per_point + feats.reshape(-1, feats.shape[-1]) @ w[:, 3:].T
+        x = per_point[flat] - (centroids.reshape(-1, 3) @ w[:, :3].T)[:, None]
+        x = torch.relu(self.norms[0](x.view(b * m * k, -1)))
+        for linear, norm in zip(self.linears[1:], self.norms[1:], strict=True):
+            x = torch.relu(norm(linear(x)))
+        return x.view(b, m, k, -1).amax(2)
+
+    def _fused(self, xyz: Tensor, feats: Tensor | None, centroids: Tensor, flat: Tensor,
+               chunk_rows: int) -> Tensor:
+        layers = self.folded()
+        (w0, b0), (w_last, b_last) = layers[0], layers[-1]
+        per_point = xyz.reshape(-1, 3) @ w0[:, :3].T
+        if feats is not None:
+            per_point.addmm_(feats.reshape(-1, feats.shape[-1]), w0[:, 3:].T)
+        if len(layers) > 1:
+            per_point.add_(b0)
+        per_centroid = centroids.reshape(-1, 3) @ w0[:, :3].T
+        mids = [(w.T.contiguous(), b) for w, b in layers[1:-1]]
+        last_t = w_last.T.contiguous()
+        n_groups, k = flat.shape
+        out = torch.empty(n_groups, w_last.shape[0], dtype=xyz.dtype, device=xyz.device)
+        step = max(1, chunk_rows // k)
+        for s in range(0, n_groups, step):
+            e = min(s + step, n_groups)
+            x = per_point.index_select(0, flat[s:e].reshape(-1)).view(e - s, k, -1)
+            x.sub_(per_centroid[s:e, None])
+            if len(layers) > 1:
+                x = x.relu_().view((e - s) * k, -1)
+                for w_t, bias in mids:
+                    x = torch.addmm(bias, x, w_t).relu_()
+                x = (x @ last_t).view(e - s, k, -1)
+            torch.amax(x, dim=1, out=out[s:e])
+        return out.add_(b_last).relu_()
+
+
+class Head(nn.Module):
+    """Per-point head: Linear -> BatchNorm -> ReLU -> Dropout -> Linear (with bias) on rows (R, C)."""
+
+    def __init__(self, c_in: int, hidden: int, c_out: int, dropout: float):
+        super().__init__()
+        self.hidden = PointMLP(c_in, (hidden,))
+        self.dropout = nn.Dropout(dropout)
+        self.out = nn.Linear(hidden, c_out)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.out(self.dropout(self.hidden(x)))
+
+
+class ContactGraspNet(nn.Module):
+    """Contact-GraspNet (Sundermeyer et al., ICRA 2021) in PyTorch; see the module docstring."""
+
+    def __init__(self, config: ContactGraspNetConfig | None = None):
+        super().__init__()
+        self.config = config or ContactGraspNetConfig()
+        cfg = self.config
+        self.set_abstraction = nn.ModuleList()
+        level_channels = []
+        c_feat = 0
+        for level in cfg.set_abstraction:
+            self.set_abstraction.append(nn.ModuleList(GroupedMLP(c_feat, mlp) for mlp in level.mlps))
+            c_feat = sum(mlp[-1] for mlp in level.mlps)
+            level_channels.append(c_feat)
+        self.global_abstraction = GroupedMLP(c_feat, cfg.global_mlp)
+        self.feature_propagation = nn.ModuleList()
+        coarse = cfg.global_mlp[-1]
+        for fine, mlp in zip(reversed(level_channels), cfg.fp_mlps, strict=True):
+            self.feature_propagation.append(PointMLP(fine + coarse, mlp))
+            coarse = mlp[-1]
+        self.score_head = Head(coarse, cfg.head_hidden, 1, cfg.head_dropout)
+        self.z1_head = Head(coarse, cfg.head_hidden, 3, cfg.head_dropout)
+        self.z2_head = Head(coarse, cfg.head_hidden, 3, cfg.head_dropout)
+        self.width_head = Head(coarse, cfg.head_hidden, N_WIDTH_BINS, cfg.head_dropout)
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path | None = None, map_location: str | torch.device = "cpu"
+                        ) -> ContactGraspNet:
+        """Load a network saved by :func:`~grasping.contact_graspnet.checkpoint.save_checkpoint`, in eval mode.
+
+        ``path=None`` loads the shipped default checkpoint (FileNotFoundError while none is shipped).
+        """
+        from grasping.contact_graspnet.checkpoint import load_checkpoint
+
+        return load_checkpoint(cls, path, map_location)
+
+    def forward(self, points: Tensor) -> ContactGraspNetOutput:
+        """points (B, N, 3) -> predictions at the first level's farthest points (see ContactGraspNetOutput)."""
+        geometry = self.group(self.sample(points))
+        return self.predict_heads(geometry, self.encode(geometry))
+
+    def sample(self, points: Tensor) -> Geometry:
+        """Farthest point sampling of the centroids of every level."""
+        if points.dim() != 3 or points.shape[-1] != 3:
+            raise ValueError(f"points must have shape (B, N, 3), got {tuple(points.shape)}")
+        first = self.config.set_abstraction[0].n_centroids
+        if points.shape[1] < first:
+            raise ValueError(f"the network needs at least {first} points per cloud, got {points.shape[1]}")
+        with torch.no_grad():
+            geometry = Geometry(xyz=[points], centroid_index=[])
+            for level in self.config.set_abstraction:
+                idx = ops.farthest_point_sample(geometry.xyz[-1], level.n_centroids)
+                geometry.centroid_index.append(idx)
+                geometry.xyz.append(ops.gather(geometry.xyz[-1], idx))
+        return geometry
+
+    def group(self, geometry: Geometry) -> Geometry:
+        """Ball queries of every level and the three-NN interpolation weights of feature propagation."""
+        with torch.no_grad():
+            xyz = geometry.xyz
+            geometry.groups = [ops.ball_query(xyz[i], xyz[i + 1], level.radii, level.n_samples)
+                               for i, level in enumerate(self.config.set_abstraction)]
+            geometry.interpolation = [ops.three_nn(xyz[i], xyz[i + 1]) for i in range(1, len(xyz) - 1)]
+            last = xyz[-1]
+            zeros = torch.zeros(last.shape[0], last.shape[1], 1, dtype=torch.long, device=last.device)
+            geometry.interpolation.append((zeros, torch.ones(zeros.shape, dtype=last.dtype, device=last.device)))
+        return geometry
+
+    def encode(self, geometry: Geometry, fused: bool | None = None) -> Tensor:
+        """Set abstraction, global feature and feature propagation -> (B, M_1, C) features of level 1.
+
+        ``fused`` (default: eval mode without autograd) selects the folded, blocked inference path.
+        """
+        if fused is None:
+            fused = not self.training and not torch.is_grad_enabled()
+        chunk_rows = 4096 if geometry.xyz[0].device.type == "cpu" else 1 << 22
+        xyz = geometry.xyz
+        feats: Tensor | None = None
+        level_feats = []
+        for i, branches in enumerate(self.set_abstraction):
+            feats = torch.cat([mlp(xyz[i], feats, xyz[i + 1], idx, fused, chunk_rows)
+                               for mlp, idx in zip(branches, geometry.groups[i], strict=True)], dim=-1)
+            level_feats.append(feats)
+        last = xyz[-1]
+        b, m, _ = last.shape
+        everything = torch.arange(m, device=last.device).expand(b, 1, m)
+        coarse = self.global_abstraction(last, feats, torch.zeros(b, 1, 3, dtype=last.dtype, device=last.device),
+                                         everything, fused, chunk_rows)
+        for fp, fine, (idx, weight) in zip(self.feature_propagation, reversed(level_feats),
+                                           reversed(geometry.interpolation), strict=True):
+            x = torch.cat([fine, ops.interpolate(coarse, idx, weight)], dim=-1)
+            coarse = fp(x.reshape(-1, x.shape[-1])).view(*x.shape[:2], -1)
+        return coarse
+
+    def predict_heads(self, geometry: Geometry, features: Tensor) -> ContactGraspNetOutput:
+        """Apply the four heads to level-1 features (B, M, C)."""
+        b, m, c = features.shape
+        rows = features.reshape(b * m, c)
+        return ContactGraspNetOutput(
+            points=geometry.xyz[1], indices=geometry.centroid_index[0],
+            score_logits=self.score_head(rows).view(b, m),
+            z1=self.z1_head(rows).view(b, m, 3), z2=self.z2_head(rows).view(b, m, 3),
+            width_logits=self.width_head(rows).view(b, m, N_WIDTH_BINS))

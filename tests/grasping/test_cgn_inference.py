@@ -1,0 +1,134 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from grasping.contact_graspnet import checkpoint
+from grasping.contact_graspnet.inference import ContactGraspNetGenerator, local_region_mask
+from grasping.contact_graspnet.model import ContactGraspNet
+
+
+@pytest.fixture
+def net(small_config, randomise_batch_norm):
+    model = ContactGraspNet(small_config(head_dropout=0.5))
+    randomise_batch_norm(model)
+    return model
+
+
+def _constant_scores(model, p):
+    with torch.no_grad():
+        model.score_head.out.weight.zero_()
+        model.score_head.out.bias.fill_(math.log(p / (1 - p)))
+
+
+def test_predict_returns_sorted_grasps_on_input_points(net, scene_cloud):
+    gen = ContactGraspNetGenerator(net, score_threshold=0.0, fallback_threshold=0.0)
+    g = gen.predict(scene_cloud.points_C, seed=1)
+    assert g.frame == "C" and 0 < len(g) <= 150
+    assert np.all(np.diff(g.scores) <= 0) and np.all((g.scores >= 0) & (g.scores <= 1))
+    d = np.linalg.norm(scene_cloud.points_C[None] - g.contacts[:, None], axis=-1).min(1)
+    assert d.max() < 1e-6
+    R = g.X[:, :3, :3]
+    np.testing.assert_allclose(np.einsum("nji,njk->nik", R, R), np.broadcast_to(np.eye(3), R.shape), atol=1e-5)
+    assert np.all(g.widths <= 0.075 + 1e-7) and np.all(g.segment_ids == -1)
+
+
+def test_train_mode_model_is_run_in_eval_mode_and_seeds_reproduce(net, scene_cloud):
+    net.train()
+    gen = ContactGraspNetGenerator(net, score_threshold=0.0, fallback_threshold=0.0)
+    a, b = gen.predict(scene_cloud.points_C, seed=3), gen.predict(scene_cloud.points_C, seed=3)
+    np.testing.assert_array_equal(a.X, b.X)
+    np.testing.assert_array_equal(a.scores, b.scores)
+    c = gen.predict(scene_cloud.points_C, seed=4)
+    assert not np.array_equal(np.sort(c.contacts, 0), np.sort(a.contacts, 0))
+
+
+def test_translating_the_cloud_translates_the_grasps(net, scene_cloud):
+    gen = ContactGraspNetGenerator(net, score_threshold=0.0, fallback_threshold=0.0)
+    shift = np.array([0.3, -0.2, 0.5])
+    a = gen.predict(scene_cloud.points_C, seed=0)
+    b = gen.predict(scene_cloud.points_C + shift, seed=0)
+    np.testing.assert_allclose(b.contacts, a.contacts + shift, atol=1e-5)
+    np.testing.assert_allclose(b.X[:, :3, 3], a.X[:, :3, 3] + shift, atol=1e-5)
+    np.testing.assert_allclose(b.X[:, :3, :3], a.X[:, :3, :3], atol=1e-5)
+
+
+def test_thresholds_fallback_and_farthest_point_selection(net, scene_cloud):
+    gen = ContactGraspNetGenerator(net)
+    _constant_scores(net, 0.9)
+    g = gen.predict(scene_cloud.points_C)
+    assert len(g) == 150
+    spacing = np.linalg.norm(g.contacts[:, None] - g.contacts[None], axis=-1) + np.eye(150)
+    assert spacing.min() > 0.02       # spread over the scene, not clustered
+    _constant_scores(net, 0.21)       # below 0.23: the 0.19 fallback applies
+    assert len(gen.predict(scene_cloud.points_C)) == 150
+    assert len(ContactGraspNetGenerator(net, min_grasps=0).predict(scene_cloud.points_C)) == 0
+    _constant_scores(net, 0.18)
+    assert len(gen.predict(scene_cloud.points_C)) == 0
+
+
+def test_segments_assign_grasps_by_contact_point(net, scene_cloud):
+    _constant_scores(net, 0.9)
+    segs = scene_cloud.segments.copy()
+    segs[segs == 0] = -1              # the table is no segment
+    g = ContactGraspNetGenerator(net).predict(scene_cloud.points_C, segments=segs)
+    assert len(g) > 0 and set(np.unique(g.segment_ids)) <= set(range(1, 6))
+    nearest = np.linalg.norm(scene_cloud.points_C[None] - g.contacts[:, None], axis=-1).argmin(1)
+    np.testing.assert_array_equal(segs[nearest], g.segment_ids)
+
+
+def test_local_regions_run_one_crop_per_segment(net, scene_cloud):
+    _constant_scores(net, 0.9)
+    segs = scene_cloud.segments.copy()
+    segs[segs == 0] = -1
+    gen = ContactGraspNetGenerator(net)
+    g = gen.predict(scene_cloud.points_C, segments=segs, local_regions=True)
+    assert set(np.unique(g.segment_ids)) == {1, 2, 3, 4, 5}
+    for s in range(1, 6):
+        mine = g.select(g.segment_ids == s)
+        assert 0 < len(mine) <= 150
+        on = scene_cloud.points_C[segs == s]
+        assert np.linalg.norm(on[None] - mine.contacts[:, None], axis=-1).min(1).max() < 1e-6
+    with pytest.raises(ValueError, match="local_regions=True needs"):
+        gen.predict(scene_cloud.points_C, local_regions=True)
+
+
+def test_local_region_cube():
+    seg = np.array([[0.0, 0, 0], [0.1, 0.02, 0.0]])        # extent 0.1 -> edge 0.3 (lower clip)
+    pts = np.array([[0.05, 0.01, 0.0], [0.05 + 0.149, 0, 0], [0.05 + 0.151, 0, 0]])
+    assert local_region_mask(pts, seg).tolist() == [True, True, False]
+    big = np.array([[0.0, 0, 0], [0.5, 0, 0]])              # extent 0.5 -> edge 0.6 (upper clip)
+    assert local_region_mask(np.array([[0.25 + 0.29, 0, 0], [0.25 + 0.31, 0, 0]]), big).tolist() == [True, False]
+
+
+def test_bad_input(net, scene_cloud):
+    gen = ContactGraspNetGenerator(net, score_threshold=0.0, fallback_threshold=0.0)
+    with pytest.raises(ValueError, match=r"shape \(N, 3\)"):
+        gen.predict(np.zeros((3, 100, 3)))
+    with pytest.raises(ValueError, match=r"shape \(N, 3\)"):
+        gen.predict(scene_cloud.points_C.T)
+    with pytest.raises(ValueError, match="real numbers"):
+        gen.predict(np.array([["a", "b", "c"]]))
+    with pytest.raises(ValueError, match="segments must have shape"):
+        gen.predict(scene_cloud.points_C, segments=np.zeros(5, int))
+    with pytest.raises(ValueError, match="integer ids"):
+        gen.predict(scene_cloud.points_C, segments=np.zeros(len(scene_cloud.points_C)))
+    assert len(gen.predict(np.zeros((0, 3)))) == 0
+    assert len(gen.predict(np.full((500, 3), np.nan))) == 0
+    assert len(gen.predict(scene_cloud.points_C[:10])) == 0
+    noisy = scene_cloud.points_C.copy()
+    noisy[::7] = np.inf
+    noisy[1::7] = np.nan
+    g = gen.predict(noisy, segments=scene_cloud.segments)
+    assert len(g) > 0 and np.isfinite(g.X).all() and np.isfinite(g.contacts).all()
+    small = gen.predict(scene_cloud.points_C[:300])        # fewer points than the network takes
+    assert len(small) > 0 and np.isfinite(small.X).all()
+    with pytest.raises(ValueError, match="fallback_threshold"):
+        ContactGraspNetGenerator(net, score_threshold=0.1, fallback_threshold=0.2)
+
+
+def test_generator_from_missing_default_checkpoint(tmp_path, monkeypatch):
+    monkeypatch.setattr(checkpoint, "DEFAULT_CHECKPOINT", tmp_path / "contact_graspnet.pt")
+    with pytest.raises(FileNotFoundError, match="no trained Contact-GraspNet checkpoint is shipped yet"):
+        ContactGraspNetGenerator.from_checkpoint()

@@ -1,0 +1,110 @@
+import torch
+
+from grasping import gripper
+from grasping.contact_graspnet import representation as rep
+from grasping.contact_graspnet.losses import (GraspTargets, LossWeights, add_s_loss, contact_graspnet_loss,
+                                              control_points, score_loss)
+from grasping.contact_graspnet.model import ContactGraspNet, ContactGraspNetOutput
+
+
+def _scene(b=2, m=40, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    points = torch.rand(b, m, 3, generator=g)
+    positive = torch.rand(b, m, generator=g) < 0.5
+    z1, z2 = torch.randn(b, m, 3, generator=g), torch.randn(b, m, 3, generator=g)
+    widths = torch.rand(b, m, generator=g) * 0.07
+    bb, aa = rep.baseline_and_approach(z1, z2)
+    X = rep.grasp_poses(points, bb, aa, widths)
+    return points, positive, z1, z2, widths, GraspTargets(positive, X, widths)
+
+
+def _output(points, z1, z2, score_logits, width_logits):
+    b, m, _ = points.shape
+    return ContactGraspNetOutput(points, torch.arange(m).expand(b, m), score_logits, z1, z2, width_logits)
+
+
+def test_perfect_prediction_gives_zero_add_s_and_small_total():
+    points, positive, z1, z2, widths, targets = _scene()
+    logits = torch.where(positive, 20.0, -20.0)
+    width_logits = 40 * rep.width_bin_labels(widths) - 20
+    out = _output(points, 2.5 * z1, z2, logits, width_logits)
+    terms = contact_graspnet_loss(out, targets)
+    assert terms["add_s"].item() < 1e-6
+    assert terms["score"].item() < 1e-6 and terms["width"].item() < 1e-6 and terms["total"].item() < 1e-5
+
+
+def test_symmetric_grasp_gives_the_same_loss():
+    points, positive, z1, z2, widths, targets = _scene(seed=1)
+    noisy_z1 = z1 + 0.3 * torch.randn_like(z1)
+    logits = torch.zeros_like(widths)
+    out = _output(points, noisy_z1, z2, logits, torch.zeros(*widths.shape, 10))
+    # the same grasps seen as their half-turn twins: X R_z(pi), i.e. control points swapped
+    R_pi = torch.diag(torch.tensor([-1.0, -1.0, 1.0]))
+    X_twin = targets.X.clone()
+    X_twin[..., :3, :3] = targets.X[..., :3, :3] @ R_pi
+    twin = GraspTargets(targets.positive, X_twin, targets.widths)
+    torch.testing.assert_close(control_points(X_twin), control_points(targets.X, symmetric=True))
+    a, b = add_s_loss(out, targets), add_s_loss(out, twin)
+    assert a.item() > 1e-3
+    torch.testing.assert_close(a, b)
+
+
+def test_add_s_hand_computed_value():
+    # one positive point (the origin, width 4 cm, approach +z) whose label baseline is +y and whose
+    # predicted baseline is +x: the prediction is the label turned by -pi/2 about the approach axis
+    points = torch.zeros(1, 1, 3)
+    a = torch.tensor([[[0.0, 0, 1]]])
+    w = torch.full((1, 1), 0.04)
+    X = rep.grasp_poses(points, torch.tensor([[[0.0, 1, 0]]]), a, w)
+    targets = GraspTargets(torch.ones(1, 1, dtype=torch.bool), X, w)
+    out = _output(points, torch.tensor([[[1.0, 0, 0]]]), a, torch.zeros(1, 1), torch.zeros(1, 1, 10))
+    d = gripper.BASELINE_DEPTH
+    v = torch.as_tensor(gripper.CONTROL_POINTS_G, dtype=torch.float32)
+    R_pred = torch.tensor([[0.0, 1, 0], [-1, 0, 0], [0, 0, 1]])      # columns [b x a, b, a] = [-y, x, z]
+    pred = v @ R_pred.T + torch.tensor([0.02, 0, -d])
+    label = v + torch.tensor([0, 0.02, -d])
+    label_twin = torch.as_tensor(gripper.SYMMETRIC_CONTROL_POINTS_G, dtype=torch.float32) + torch.tensor([0, 0.02, -d])
+    expected = min((pred - label).norm(dim=1).mean(), (pred - label_twin).norm(dim=1).mean()).item()
+    assert expected > 0.02
+    assert abs(add_s_loss(out, targets).item() - 0.5 * expected) < 1e-6   # weighted by sigmoid(0) = 0.5
+
+
+def test_score_loss_keeps_the_hardest_k():
+    logits = torch.tensor([[10.0, -10.0, 0.0, 3.0]])
+    positive = torch.tensor([[False, True, True, True]])
+    bce = torch.nn.functional.binary_cross_entropy_with_logits(logits, positive.float(), reduction="none")
+    torch.testing.assert_close(score_loss(logits, positive, 2), bce[0].sort(descending=True).values[:2].mean())
+    torch.testing.assert_close(score_loss(logits, positive, 512), bce.mean())
+
+
+def test_no_positives_is_finite():
+    points, _, z1, z2, widths, targets = _scene()
+    none = GraspTargets(torch.zeros_like(targets.positive), targets.X, widths)
+    terms = contact_graspnet_loss(_output(points, z1, z2, torch.zeros_like(widths), torch.zeros(2, 40, 10)), none)
+    assert terms["add_s"].item() == 0 and terms["width"].item() == 0 and torch.isfinite(terms["total"])
+
+
+def test_gradients_reach_every_head(small_config):
+    net = ContactGraspNet(small_config()).train()
+    pts = torch.rand(1, 1024, 3) * 0.3
+    out = net(pts)
+    m = out.points.shape[1]
+    positive = torch.zeros(1, m, dtype=torch.bool)
+    positive[0, ::3] = True
+    widths = torch.full((1, m), 0.03)
+    X = rep.grasp_poses(out.points.detach(), torch.tensor([1.0, 0, 0]).expand(1, m, 3),
+                        torch.tensor([0.0, 0, 1]).expand(1, m, 3), widths)
+    terms = contact_graspnet_loss(out, GraspTargets(positive, X, widths), LossWeights(top_k=64))
+    terms["total"].backward()
+    for head in (net.score_head, net.z1_head, net.z2_head, net.width_head):
+        for name, p in head.named_parameters():
+            assert p.grad is not None and p.grad.abs().sum() > 0, name
+    assert net.set_abstraction[0][0].linears[0].weight.grad.abs().sum() > 0
+
+
+def test_targets_at_points_picks_rows():
+    positive = torch.tensor([[True, False, True]])
+    X = torch.eye(4).expand(1, 3, 4, 4).clone()
+    X[0, 2, 0, 3] = 7.0
+    t = GraspTargets.at_points(positive, X, torch.tensor([[0.01, 0.02, 0.03]]), torch.tensor([[2, 1]]))
+    assert t.positive.tolist() == [[True, False]] and t.X[0, 0, 0, 3] == 7.0 and t.widths[0, 1] == 0.02
