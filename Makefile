@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= out
 
-.PHONY: demo test bench install clean browser
+.PHONY: demo test bench install clean system-deps
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "Python >= 3.11 is required (found %s)" % sys.version.split()[0])'
@@ -18,17 +18,21 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# Headless Chromium for the browser test of the Meshcat playback (Debian package; needs root).
-browser:
-	@command -v chromium >/dev/null 2>&1 || { \
+# Debian packages some tests need: headless Chromium (renders the Meshcat playback) and strace
+# (proves nothing is downloaded). Installed when missing and run as root; otherwise those tests skip.
+SYSTEM_DEPS := chromium strace
+system-deps:
+	@missing=""; for p in $(SYSTEM_DEPS); do command -v $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	if [ -n "$$missing" ]; then \
 	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
-	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; \
-	  else echo "chromium not found: the browser test will be skipped (install Debian's chromium package)"; fi; }
+	    echo "installing$$missing (Debian packages)"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing >/dev/null; \
+	  else echo "not installed:$$missing; the tests that need them will be skipped"; fi; fi
 
 demo: $(STAMP)
 	$(BIN)/pickplace run scenarios/demo.yaml --record $(OUT)/demo.html
 
-test: $(STAMP) browser
+test: $(STAMP) system-deps
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)

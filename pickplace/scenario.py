@@ -161,6 +161,8 @@ class Scenario:
     bin: BinConfig = field(default_factory=BinConfig)
     objects: list[ObjectConfig] = field(default_factory=list)
     cameras: list[RgbdCameraConfig] = field(default_factory=list)
+    # Meshcat's initial viewpoint (live and in recordings).
+    viewer: LookAt = field(default_factory=lambda: LookAt(eye=[1.6, 0.9, 0.9], target=[0.4, -0.1, 0.05]))
     visualization: VisualizationConfig = field(
         default_factory=lambda: VisualizationConfig(publish_contacts=False, publish_inertia=False,
                                                     publish_proximity=False))

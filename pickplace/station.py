@@ -305,7 +305,7 @@ def make_station(scenario: Scenario, meshcat: Meshcat | None = None) -> Station:
     plant.Finalize()
     for obj in scenario.objects:
         body = plant.get_body(plant.GetBodyIndices(objects[obj.name])[0])
-        plant.SetDefaultFreeBodyPose(body, obj.X_WO.GetDeterministicValue())
+        plant.SetDefaultFloatingBaseBodyPose(body, obj.X_WO.GetDeterministicValue())
 
     # The arm's own links never collide in simulation (planning checks self-collision separately).
     robot_geometries = plant.CollectRegisteredGeometries([plant.get_body(i) for i in plant.GetBodyIndices(robot)])
@@ -328,6 +328,7 @@ def make_station(scenario: Scenario, meshcat: Meshcat | None = None) -> Station:
                     for cam in scenario.cameras]
     if meshcat is not None:
         ApplyVisualizationConfig(scenario.visualization, builder, meshcat=meshcat)
+        meshcat.SetCameraPose(scenario.viewer.eye, scenario.viewer.target)
     diagram = builder.Build()
     diagram.set_name("station")
     return Station(diagram=diagram, plant=plant, scene_graph=scene_graph, scenario=scenario, robot=robot,

@@ -1,7 +1,8 @@
 """Adapt the vendored drake_models Panda (models/franka_description) for this project.
 
 1. glTF visuals: drop the KHR_texture_basisu (KTX2) texture variants, which VTK does
-   not support (it warned once per mesh), and keep the PNG textures they duplicate.
+   not support (it warned once per mesh), and keep the PNG textures they duplicate,
+   downscaled to at most 512 px (Meshcat recordings inline them: 36 MB -> less).
 2. Rewrite the Panda hand and finger collision geometry for grasp contact.
 
 The upstream drake_models Panda models its hand as four 5 cm spheres and each
@@ -92,12 +93,30 @@ def strip_ktx2(gltf_path: Path) -> bool:
     return True
 
 
+TEXTURE_SIZE = 512  # [px] longest side of the vendored textures
+
+
+def downscale(png: Path, size: int) -> bool:
+    """Shrinks `png` so that its longest side is `size`; returns whether it changed."""
+    from PIL import Image
+
+    image = Image.open(png)
+    if max(image.size) <= size:
+        return False
+    scale = size / max(image.size)
+    image.resize((round(image.width * scale), round(image.height * scale)), Image.LANCZOS).save(png, optimize=True)
+    return True
+
+
 def main():
     for gltf in sorted((PANDA_DIR / "meshes" / "visual").glob("*.gltf")):
         if strip_ktx2(gltf):
             print(f"{gltf}: KTX2 texture variants removed")
     for ktx2 in (PANDA_DIR / "meshes" / "visual").glob("*.ktx2"):
         ktx2.unlink()
+    for png in sorted((PANDA_DIR / "meshes" / "visual").glob("*.png")):
+        if downscale(png, TEXTURE_SIZE):
+            print(f"{png}: downscaled to {TEXTURE_SIZE} px")
     for name in ("panda_arm_hand.urdf", "panda_hand.urdf"):
         path = URDF_DIR / name
         text = path.read_text()

@@ -1,0 +1,136 @@
+"""Scenario files: good ones load into typed structs; bad ones give errors naming file, key and expectation."""
+import textwrap
+
+import numpy as np
+import pytest
+
+from pickplace.scenario import ScenarioError, load_scenario, look_at
+
+
+def write(tmp_path, text, name="scenario.yaml"):
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+def test_demo_loads_typed(demo_path):
+    s = load_scenario(demo_path)
+    assert s.simulation_duration == 2.0
+    assert s.random_seed == 7
+    assert s.plant_config.time_step == pytest.approx(0.002)
+    assert s.plant_config.discrete_contact_approximation == "sap"
+    assert len(s.objects) >= 6
+    assert len({o.name for o in s.objects}) == len(s.objects)
+    cam = s.cameras[0]
+    assert (cam.config.width, cam.config.height) == (640, 480)
+    assert cam.config.focal.x == pytest.approx(615.0)
+    assert cam.config.z_near == pytest.approx(0.2) and cam.config.z_far == pytest.approx(2.5)
+    assert cam.depth_noise.sigma == pytest.approx(0.001)
+    X = s.objects[0].X_WO.GetDeterministicValue()
+    np.testing.assert_allclose(X.translation(), [0.62, 0.22, 0.0005])
+    np.testing.assert_allclose(X.rotation().ToRollPitchYaw().vector(), [0, 0, np.pi / 2], atol=1e-12)
+    assert s.base_dir == demo_path.parent.resolve()
+
+
+def test_defaults_fill_missing_sections(tmp_path):
+    s = load_scenario(write(tmp_path, "random_seed: 3\n"))
+    assert s.random_seed == 3
+    assert s.objects == [] and s.cameras == []
+    assert len(s.robot.initial_positions) == 7
+    assert s.robot.hand_force_limit == pytest.approx(40.0)
+
+
+def test_unknown_key_names_file_and_key_path(tmp_path):
+    path = write(tmp_path, """
+        objects:
+          - name: a
+            model: apple
+            X_WO: {translation: [0.5, 0, 0]}
+            colour: red
+        """)
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(path)
+    msg = str(err.value)
+    assert str(path) in msg and "objects[0].colour" in msg and "unknown key" in msg
+    assert "mass_kg" in msg  # lists the keys it expected
+
+
+def test_unknown_top_level_key_suggests_close_match(tmp_path):
+    with pytest.raises(ScenarioError, match=r"simulaton_duration: unknown key \(did you mean 'simulation_duration'"):
+        load_scenario(write(tmp_path, "simulaton_duration: 1.0\n"))
+
+
+def test_unknown_key_inside_drake_struct(tmp_path):
+    with pytest.raises(ScenarioError, match=r"plant_config\.timestep: unknown key"):
+        load_scenario(write(tmp_path, "plant_config: {timestep: 0.001}\n"))
+
+
+@pytest.mark.parametrize("text, key, expected", [
+    ("simulation_duration: fast\n", "simulation_duration", "expected a number, got 'fast'"),
+    ("random_seed: 1.5\n", "random_seed", "expected an integer, got 1.5"),
+    ("robot: {initial_positions: 0.3}\n", "robot.initial_positions", "expected a list"),
+    ("cameras: [{config: {width: wide}}]\n", "cameras[0].config.width", "expected an integer, got 'wide'"),
+    ("bin: {enabled: 2}\n", "bin.enabled", "expected true or false, got 2"),
+])
+def test_wrong_type_names_key_and_expectation(tmp_path, text, key, expected):
+    path = write(tmp_path, text)
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(path)
+    msg = str(err.value)
+    assert str(path) in msg and key in msg and expected in msg
+
+
+def test_missing_mesh_file(tmp_path):
+    path = write(tmp_path, """
+        objects:
+          - {name: thing, model: meshes/does_not_exist.obj}
+        """)
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(path)
+    msg = str(err.value)
+    assert str(path) in msg and "objects[0].model" in msg
+    assert "file not found" in msg and str(tmp_path / "meshes" / "does_not_exist.obj") in msg
+
+
+def test_unknown_library_object_suggests(tmp_path):
+    with pytest.raises(ScenarioError, match=r"objects\[0\]\.model: unknown library object 'mugg' \(did you mean mug"):
+        load_scenario(write(tmp_path, "objects: [{name: m, model: mugg}]\n"))
+
+
+def test_wrong_mesh_suffix(tmp_path):
+    (tmp_path / "thing.dae").write_text("")
+    with pytest.raises(ScenarioError, match=r"objects\[0\]\.model: 'thing.dae' has suffix '.dae'"):
+        load_scenario(write(tmp_path, "objects: [{name: m, model: thing.dae}]\n"))
+
+
+@pytest.mark.parametrize("text, key", [
+    ("robot: {initial_positions: [0, 0, 0]}\n", "robot.initial_positions: expected 7 joint positions"),
+    ("robot: {initial_hand_width: 0.2}\n", "robot.initial_hand_width: expected 0 .. 0.08 m, got 0.2"),
+    ("objects: [{name: a, model: apple}, {name: a, model: mug}]\n", "objects[1].name: name 'a' is already used"),
+    ("cameras: [{config: {depth: false}}]\n", "cameras[0].config.depth: an RGB-D camera needs depth: true"),
+    ("cameras: [{config: {depth: true, z_near: 2.0, z_far: 1.0}}]\n", "cameras[0].config.z_near/z_far"),
+    ("grasp_generator: {kind: magic}\n", "grasp_generator.kind: expected contact_graspnet or antipodal"),
+    ("plant_config: {time_step: 0.0}\n", "plant_config.time_step: expected a discrete plant"),
+])
+def test_semantic_errors(tmp_path, text, key):
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(write(tmp_path, text))
+    assert key in str(err.value)
+
+
+def test_bad_yaml_and_missing_file(tmp_path):
+    with pytest.raises(ScenarioError, match="scenario file not found"):
+        load_scenario(tmp_path / "nope.yaml")
+    with pytest.raises(ScenarioError, match="not valid YAML"):
+        load_scenario(write(tmp_path, "objects: [\n"))
+    with pytest.raises(ScenarioError, match="expected a mapping of scenario keys"):
+        load_scenario(write(tmp_path, "- 1\n- 2\n"))
+
+
+def test_look_at_points_camera_z_at_target():
+    X_WC = look_at([1.0, 0.0, 1.0], [0.0, 0.0, 0.0])
+    z = X_WC.rotation().matrix()[:, 2]
+    np.testing.assert_allclose(z, np.array([-1.0, 0.0, -1.0]) / np.sqrt(2), atol=1e-12)
+    # Image "down" (+y) points downward in the world for a camera looking forward.
+    assert X_WC.rotation().matrix()[2, 1] < 0
+    np.testing.assert_allclose(X_WC.rotation().matrix().T @ X_WC.rotation().matrix(), np.eye(3), atol=1e-12)
