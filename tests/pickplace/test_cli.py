@@ -1,0 +1,28 @@
+"""`pickplace run`: exit codes and messages a user sees."""
+import subprocess
+import sys
+
+from pickplace.cli import main
+
+
+def test_bad_scenario_is_a_clear_error_not_a_traceback(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("objects:\n  - {name: a, model: apple, X_WO: {translation: [0, 0]}, size: 3}\n")
+    assert main(["run", str(bad), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and str(bad) in err and "objects[0].size: unknown key" in err
+
+
+def test_nonpositive_duration_is_rejected(demo_path, capsys):
+    assert main(["run", str(demo_path), "--duration", "0", "--quiet"]) == 2
+    assert "duration: expected > 0 s, got 0.0" in capsys.readouterr().err
+
+
+def test_run_prints_real_time_factor(tmp_path):
+    scenario = tmp_path / "tiny.yaml"
+    scenario.write_text("simulation_duration: 0.1\nobjects: [{name: a, model: apple, X_WO: {translation: [0.5, 0, 0]}}]\n")
+    result = subprocess.run([sys.executable, "-m", "pickplace.cli", "run", str(scenario)],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr[-1000:]
+    assert "simulated 0.10 s in" in result.stdout and "real-time factor" in result.stdout
+    assert "sim s" in result.stderr  # the progress bar counts simulated seconds
