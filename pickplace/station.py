@@ -145,11 +145,11 @@ class CameraPose(LeafSystem):
 # Static scenery.
 
 
-def _proximity(friction: float, modulus: float = 1e8) -> str:
+def _proximity(friction: float) -> str:
+    """Rigid point contact for table and bin: hydroelastic contact of many resting object pieces
+    against them cost ~3x in simulation speed (measured on the demo); the finger pads stay
+    compliant-hydroelastic against the objects' rigid-hydroelastic pieces."""
     return f"""<drake:proximity_properties>
-          <drake:compliant_hydroelastic/>
-          <drake:hydroelastic_modulus>{modulus:g}</drake:hydroelastic_modulus>
-          <drake:hunt_crossley_dissipation>5.0</drake:hunt_crossley_dissipation>
           <drake:mu_dynamic>{friction:g}</drake:mu_dynamic>
           <drake:mu_static>{friction * 1.1:g}</drake:mu_static>
         </drake:proximity_properties>"""
