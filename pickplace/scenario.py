@@ -160,6 +160,8 @@ class Scenario:
     table: TableConfig = field(default_factory=TableConfig)
     bin: BinConfig = field(default_factory=BinConfig)
     objects: list[ObjectConfig] = field(default_factory=list)
+    # Names of the objects to pick, in this fixed order (the experiment's protocol).
+    targets: list[str] = field(default_factory=list)
     cameras: list[RgbdCameraConfig] = field(default_factory=list)
     # Meshcat's initial viewpoint (live and in recordings).
     viewer: LookAt = field(default_factory=lambda: LookAt(eye=[1.6, 0.9, 0.9], target=[0.4, -0.1, 0.05]))
@@ -329,6 +331,11 @@ def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
                   f"expected a library object ({', '.join(library_object_names())}) or a path to an "
                   f".sdf/.urdf/.obj/.stl/.ply file")
         _check_object_model(obj.model, scenario, source, f"{key}.model")
+    for i, target in enumerate(scenario.targets):
+        if target not in names:
+            _fail(source, f"targets[{i}]", f"'{target}' is not an object of this scenario ({', '.join(sorted(names))})")
+    if len(set(scenario.targets)) != len(scenario.targets):
+        _fail(source, "targets", "an object is listed twice")
     camera_names: set[str] = set()
     for i, cam in enumerate(scenario.cameras):
         key = f"cameras[{i}]"
