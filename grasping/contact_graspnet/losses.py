@@ -35,11 +35,15 @@ class GraspTargets:
 
 @dataclass(frozen=True)
 class LossWeights:
-    """Weights of the total loss (paper: 1, 10, 1) and the number of hardest score terms kept per cloud."""
+    """Weights of the total loss (paper: 1, 10, 1), the number of hardest score terms kept per cloud, and
+    the weight of the optional direction cosine loss (0 in the paper; the public release has it as an
+    option). ADD-S alone has a local minimum where the baseline points out of the object (the grasp then
+    sits beside it); the cosine term removes it when few scenes constrain the network."""
 
     score: float = 1.0
     add_s: float = 10.0
     width: float = 1.0
+    direction: float = 0.0
     top_k: int = 512
 
 
@@ -96,13 +100,27 @@ def width_loss(width_logits: Tensor, targets: GraspTargets) -> Tensor:
     return (F.binary_cross_entropy_with_logits(logits, labels, reduction="none") * weights).mean()
 
 
+def direction_loss(out: ContactGraspNetOutput, targets: GraspTargets) -> Tensor:
+    """Mean over positive points of (1 - <b, b_label>) + (1 - <a, a_label>)."""
+    pos = targets.positive
+    if not pos.any():
+        return out.z1.sum() * 0.0
+    b, a = rep.baseline_and_approach(out.z1[pos], out.z2[pos])
+    X = targets.X[pos].to(b.dtype)
+    return (2.0 - (b * X[:, :3, 1]).sum(-1) - (a * X[:, :3, 2]).sum(-1)).mean()
+
+
 def contact_graspnet_loss(out: ContactGraspNetOutput, targets: GraspTargets,
                           weights: LossWeights = LossWeights()) -> dict[str, Tensor]:
-    """{"score", "add_s", "width", "total"}: the three terms and their weighted sum."""
+    """{"score", "add_s", "width", ["direction",] "total"}: the terms and their weighted sum."""
     terms = {
         "score": score_loss(out.score_logits, targets.positive, weights.top_k),
         "add_s": add_s_loss(out, targets),
         "width": width_loss(out.width_logits, targets),
     }
-    terms["total"] = weights.score * terms["score"] + weights.add_s * terms["add_s"] + weights.width * terms["width"]
+    total = weights.score * terms["score"] + weights.add_s * terms["add_s"] + weights.width * terms["width"]
+    if weights.direction:
+        terms["direction"] = direction_loss(out, targets)
+        total = total + weights.direction * terms["direction"]
+    terms["total"] = total
     return terms

@@ -27,9 +27,15 @@ def _small_config(**overrides) -> ContactGraspNetConfig:
 
 
 @pytest.fixture(autouse=True)
-def _seeded():
+def _seeded_single_thread():
+    """Seed, and run torch on one thread: these small workloads gain nothing from a second one, and one
+    thread keeps them fast when other processes share the two cores."""
     torch.manual_seed(0)
     np.random.seed(0)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
 
 
 @pytest.fixture(scope="session")

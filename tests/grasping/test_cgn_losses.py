@@ -108,3 +108,17 @@ def test_targets_at_points_picks_rows():
     X[0, 2, 0, 3] = 7.0
     t = GraspTargets.at_points(positive, X, torch.tensor([[0.01, 0.02, 0.03]]), torch.tensor([[2, 1]]))
     assert t.positive.tolist() == [[True, False]] and t.X[0, 0, 0, 3] == 7.0 and t.widths[0, 1] == 0.02
+
+
+def test_direction_loss_is_zero_when_aligned_and_two_when_baseline_flips():
+    points, positive, z1, z2, widths, targets = _scene(seed=2)
+    zeros = torch.zeros_like(widths)
+    aligned = contact_graspnet_loss(_output(points, z1, z2, zeros, torch.zeros(2, 40, 10)), targets,
+                                    LossWeights(direction=1.0))
+    assert aligned["direction"].item() < 1e-6
+    flipped = contact_graspnet_loss(_output(points, -z1, z2, zeros, torch.zeros(2, 40, 10)), targets,
+                                    LossWeights(direction=0.5))
+    assert abs(flipped["direction"].item() - 2.0) < 1e-5
+    paper = contact_graspnet_loss(_output(points, -z1, z2, zeros, torch.zeros(2, 40, 10)), targets)
+    assert "direction" not in paper
+    torch.testing.assert_close(flipped["total"], paper["total"] + 0.5 * flipped["direction"])
