@@ -409,11 +409,25 @@ def resolve_object_model(
     Raises ``ValueError`` for an unknown library name, an unsupported extension or a ``mass_kg``
     given for anything but a mesh, and ``FileNotFoundError`` for a missing file.
     """
+    path = check_object_model(model, base_dir, mass_kg)
+    if path is None:
+        return library_object(model).sdf
+    if path.suffix.lower() in MODEL_EXTENSIONS:
+        return path
+    return _model_from_mesh(path.resolve(), Path(cache_dir) if cache_dir else default_cache_dir(), mass_kg)
+
+
+def check_object_model(model: str, base_dir: Path | None = None, mass_kg: float | None = None) -> Path | None:
+    """Validates an object entry without building anything: None for a library name, else the
+    existing file it names (relative paths against ``base_dir``). Raises ``ValueError`` (unknown
+    name, unsupported extension, a mass for a non-mesh) or ``FileNotFoundError``, each naming the
+    offending value."""
     suffix = Path(model).suffix.lower()
     if mass_kg is not None and suffix not in MESH_EXTENSIONS:
         raise ValueError(f"mass_kg applies to meshes only, not to {model!r} (its model sets the mass).")
     if not suffix:
-        return library_object(model).sdf
+        library_object(model)
+        return None
     if suffix not in MODEL_EXTENSIONS + MESH_EXTENSIONS:
         raise ValueError(
             f"Unsupported object model {model!r}: expected a library name or a file ending in "
@@ -424,9 +438,7 @@ def resolve_object_model(
         path = Path(base_dir if base_dir is not None else Path.cwd()) / path
     if not path.is_file():
         raise FileNotFoundError(f"Object model file not found: {path}")
-    if suffix in MODEL_EXTENSIONS:
-        return path
-    return _model_from_mesh(path.resolve(), Path(cache_dir) if cache_dir else default_cache_dir(), mass_kg)
+    return path
 
 
 def build_library(assets_dir: Path, names: list[str] | None = None, force: bool = False) -> None:

@@ -30,7 +30,7 @@ from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.sensors import CameraConfig
 from pydrake.visualization import VisualizationConfig
 
-from pickplace.objects import library_object_names
+from pickplace.objects import check_object_model
 
 PANDA_URDF = "package://drake_models/franka_description/urdf/panda_arm_hand.urdf"
 PANDA_HOME = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
@@ -142,11 +142,47 @@ class GraspGeneratorConfig:
 
 @dataclass
 class PlannerConfig:
-    """Motion planner settings; filled by the planning issue."""
+    """Grasp feasibility filter and motion planner settings (pickplace.feasibility, pickplace.planner)."""
     pregrasp_distance: float = 0.10  # [m] back along the approach
-    lift_height: float = 0.15  # [m]
-    min_clearance: float = 0.01  # [m]
-    time_limit: float = 5.0  # [s] per planning query
+    lift_height: float = 0.15  # [m] straight up from the grasp
+    min_clearance: float = 0.01  # [m] arm and hand vs static scene (and itself) along free-space motions
+    time_limit: float = 5.0  # [s] per planning query (one free-space motion or one pick)
+    # -- Grasp filter.
+    hand_margin: float = 0.004  # [m] hand boxes grown by this for the point-cloud check
+    width_margin: float = 0.01  # [m] the open hand is checked at grasp width + this (capped at 0.08)
+    static_margin: float = 0.002  # [m] hand boxes grown by this against table, bin and known boxes
+    max_approach_up: float = 0.5  # largest world-z component of the approach axis (0.5: 30 deg upwards)
+    arm_cloud_margin: float = 0.005  # [m] arm link spheres vs cloud points
+    arm_clearance: float = 0.003  # [m] arm at the grasp / pre-grasp / lift IK solutions vs static scene
+    max_feasible: int = 0  # stop after this many feasible grasps (0: evaluate all)
+    ik_position_tolerance: float = 0.001  # [m]
+    ik_orientation_tolerance: float = 0.01  # [rad]
+    max_approach_joint_step: float = 0.6  # [rad] largest joint change grasp <-> pre-grasp / lift IK
+    # -- Free-space motions: KinematicTrajectoryOptimization (B-spline) with SNOPT.
+    num_control_points: int = 10
+    spline_order: int = 4
+    collision_samples: int = 16  # s values with a distance constraint in the first constrained solve
+    collision_margin: float = 0.005  # [m] optimised for min_clearance + this
+    influence_distance: float = 0.03  # [m] beyond the bound: pairs farther than this are ignored
+    max_refinements: int = 4  # re-solves with constraints added where the dense check failed
+    max_major_iterations: int = 200  # SNOPT major iterations per solve
+    velocity_scale: float = 1.0  # fraction of the URDF velocity limits used
+    acceleration_scale: float = 1.0  # fraction of the URDF (drake:acceleration) limits used
+    max_duration: float = 10.0  # [s] of one free-space motion
+    # -- Straight-line Cartesian approach (pre-grasp -> grasp) and retreat (grasp -> lift).
+    cartesian_step: float = 0.01  # [m] between IK waypoints
+    cartesian_speed: float = 0.1  # [m/s] peak hand speed
+    max_joint_step: float = 0.1  # [rad] largest joint change between waypoints (continuity)
+    contact_clearance: float = 0.0  # [m] robot vs static scene near the grasp (approach, lift)
+    # -- Fallback: RRT-Connect over the collision checker, with shortcutting.
+    rrt_step: float = 0.2  # [rad] extension step (Euclidean in joint space)
+    rrt_max_iterations: int = 4000
+    shortcut_iterations: int = 60
+    # -- Validation of every returned trajectory.
+    check_joint_step: float = 0.01  # [rad] largest joint change between checked samples
+    check_cartesian_step: float = 0.01  # [m] largest hand travel between checked samples
+    # -- Drop pose: gripper pointing down above the bin centre, this high above the rim.
+    drop_height: float = 0.20  # [m]
 
 
 @dataclass
@@ -327,10 +363,11 @@ def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
             _fail(source, f"{key}.name", f"name '{obj.name}' is already used; names must be unique")
         names.add(obj.name)
         if not obj.model:
-            _fail(source, f"{key}.model",
-                  f"expected a library object ({', '.join(library_object_names())}) or a path to an "
-                  f".sdf/.urdf/.obj/.stl/.ply file")
-        _check_object_model(obj.model, scenario, source, f"{key}.model")
+            _fail(source, f"{key}.model", "expected a library object name or a path to an .sdf/.urdf/.obj/.stl/.ply file")
+        try:
+            check_object_model(obj.model, base_dir=scenario.base_dir, mass_kg=obj.mass_kg)
+        except (ValueError, FileNotFoundError) as e:
+            _fail(source, f"{key}.mass_kg" if "mass_kg" in str(e) else f"{key}.model", str(e))
     for i, target in enumerate(scenario.targets):
         if target not in names:
             _fail(source, f"targets[{i}]", f"'{target}' is not an object of this scenario ({', '.join(sorted(names))})")
@@ -355,27 +392,6 @@ def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
     if scenario.grasp_generator.kind not in ("contact_graspnet", "antipodal"):
         _fail(source, "grasp_generator.kind",
               f"expected contact_graspnet or antipodal, got '{scenario.grasp_generator.kind}'")
-
-
-MODEL_SUFFIXES = (".sdf", ".urdf", ".obj", ".stl", ".ply")
-
-
-def _check_object_model(model: str, scenario: "Scenario", source: str, key: str) -> None:
-    """A library name, or an existing file with a supported suffix (nothing is built here)."""
-    names = library_object_names()
-    if model in names:
-        return
-    looks_like_path = any(c in model for c in "/\\.")
-    if not looks_like_path:
-        close = difflib.get_close_matches(model, names, n=3)
-        _fail(source, key, f"unknown library object '{model}'"
-              + (f" (did you mean {', '.join(close)}?)" if close else "")
-              + f"; library objects: {', '.join(names)}; or give a path to a {'/'.join(MODEL_SUFFIXES)} file")
-    path = _resolve_path(model, scenario)
-    if path.suffix.lower() not in MODEL_SUFFIXES:
-        _fail(source, key, f"'{model}' has suffix '{path.suffix}', expected one of {', '.join(MODEL_SUFFIXES)}")
-    if not path.is_file():
-        _fail(source, key, f"file not found: {path}")
 
 
 def _resolve_path(path: str, scenario: "Scenario") -> Path:

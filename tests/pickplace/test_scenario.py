@@ -92,14 +92,19 @@ def test_missing_mesh_file(tmp_path):
     assert "file not found" in msg and str(tmp_path / "meshes" / "does_not_exist.obj") in msg
 
 
+def test_mass_only_for_meshes(tmp_path):
+    with pytest.raises(ScenarioError, match=r"objects\[0\]\.mass_kg: mass_kg applies to meshes only"):
+        load_scenario(write(tmp_path, "objects: [{name: m, model: mug, mass_kg: 0.2}]\n"))
+
+
 def test_unknown_library_object_suggests(tmp_path):
-    with pytest.raises(ScenarioError, match=r"objects\[0\]\.model: unknown library object 'mugg' \(did you mean mug"):
+    with pytest.raises(ScenarioError, match=r"objects\[0\]\.model: Unknown library object 'mugg'\. Did you mean 'mug'"):
         load_scenario(write(tmp_path, "objects: [{name: m, model: mugg}]\n"))
 
 
 def test_wrong_mesh_suffix(tmp_path):
     (tmp_path / "thing.dae").write_text("")
-    with pytest.raises(ScenarioError, match=r"objects\[0\]\.model: 'thing.dae' has suffix '.dae'"):
+    with pytest.raises(ScenarioError, match=r"objects\[0\]\.model: Unsupported object model 'thing.dae'"):
         load_scenario(write(tmp_path, "objects: [{name: m, model: thing.dae}]\n"))
 
 
