@@ -1,0 +1,42 @@
+"""Perception alone: the demo camera's cloud is segmented into the scenario's objects."""
+import numpy as np
+import pytest
+
+from pickplace.objects import library_object
+from pickplace.perception import NO_SEGMENT, observe
+from pickplace.scenario import load_scenario
+from pickplace.simulation import hold_initial_configuration
+from pickplace.station import make_station
+
+
+@pytest.fixture(scope="module")
+def observation(demo_path):
+    station = make_station(load_scenario(demo_path))
+    context = station.diagram.CreateDefaultContext()
+    hold_initial_configuration(station, context)
+    return station, observe(station, context)
+
+
+def test_points_are_valid_and_segmented(observation):
+    station, obs = observation
+    assert obs.points_C.shape[1] == 3 and len(obs.points_C) == len(obs.segments) == len(obs.colors)
+    assert np.isfinite(obs.points_C).all()
+    assert obs.segment_names == list(station.objects)
+    # The table fills most of the view; every demo object is seen with many points.
+    assert (obs.segments == NO_SEGMENT).mean() > 0.5
+    for name in station.objects:
+        assert obs.visible_points(name) > 200, name
+
+
+def test_segment_points_lie_on_their_object(observation):
+    station, obs = observation
+    plant = station.plant
+    context = plant.CreateDefaultContext()
+    points_W = obs.points_W
+    for name in station.objects:
+        X_WO = plant.EvalBodyPoseInWorld(context, station.object_body(name))
+        p_O = X_WO.inverse().multiply(points_W[obs.segments == obs.segment_id(name)].T).T
+        extents = library_object(name).extents_m
+        # Within the object's bounding box (origin at its bottom centre), up to depth noise and settling.
+        assert (np.abs(p_O[:, :2]) <= extents[:2] / 2 + 0.01).all(axis=1).mean() > 0.98, name
+        assert ((p_O[:, 2] > -0.01) & (p_O[:, 2] < extents[2] + 0.01)).mean() > 0.98, name
