@@ -1,0 +1,309 @@
+"""Dense analytic grasp annotation of one object for the Panda hand (object frame O, metres).
+
+Candidates (antipodal sampling by ray casting): surface points p with outward normal n (area-weighted,
+seeded); a closing direction b drawn inside the friction cone around -n; the ray p -> b leaves the solid
+at q; the width |q - p| must fit the hand. The pad-centre line passes through the midpoint m; the approach
+a turns about b (``n_approach`` angles, random offset). Pose: R_OG = [b x a, b, a], t = m - d a (the frame
+of :mod:`grasping.gripper`), finger opening ``opening_for_width(|q - p|)``.
+
+Label of any pose (also used to score predicted grasps), as in the facts file:
+- contacts: rays from the two finger-pad centres (inner pad faces at y = +-opening/2, z = d) towards each
+  other; both must hit a surface that faces the pad, within the opening;
+- friction: at each contact the line to the other contact lies inside the friction cone of coefficient
+  ``FRICTION`` (0.5, half-angle 26.6 deg: conservative against the simulator's pad/object friction of
+  about 0.8-0.9, which leaves margin for pose error and the pads' finite size);
+- collision: no object surface sample (and no part interior) inside the simulator's hand collision boxes
+  :func:`grasping.gripper.hand_boxes` at that opening.
+
+Annotations are cached as ``<cache>/annotations/<object-id>.npz`` (all candidates with their flags).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+
+from grasping import gripper
+from grasping.data import raycast
+from grasping.data.objects import ProceduralObject
+
+FRICTION = 0.5
+"""Friction coefficient of the analytic cone test."""
+SAMPLING_CONE = 0.2
+"""Half-angle (rad) of the cone about the inward normal that candidate closing directions are drawn from:
+narrower than the friction cone because a pad tilted by more than ~15 deg against a flat face already
+overlaps it at the commanded opening (width + 5 mm)."""
+ANNOTATION_VERSION = 1
+DEFAULT_CACHE = Path(__file__).resolve().parents[2] / ".cache" / "grasping"
+
+
+@dataclass
+class Annotation:
+    """Grasp candidates of one object in O. X (N, 4, 4) X_OG; widths (N,) contact width (m); openings (N,)
+    commanded finger opening; contacts (N, 2, 3) left (+y pad) / right contact (NaN where missing);
+    flags (N,) each; positive = contacts_ok & friction_ok & collision_free."""
+
+    object_id: str
+    X: np.ndarray
+    widths: np.ndarray
+    openings: np.ndarray
+    contacts: np.ndarray
+    contacts_ok: np.ndarray
+    friction_ok: np.ndarray
+    collision_free: np.ndarray
+    positive: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.X)
+
+    def select(self, mask) -> Annotation:
+        kw = {f.name: getattr(self, f.name) for f in fields(self)}
+        return Annotation(**{k: (v if k == "object_id" else v[mask]) for k, v in kw.items()})
+
+    def positives(self) -> Annotation:
+        return self.select(self.positive)
+
+    def save(self, path: str | Path) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez_compressed(tmp, version=ANNOTATION_VERSION, **{f.name: getattr(self, f.name) for f in fields(self)})
+        tmp.replace(path)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> Annotation:
+        with np.load(path) as data:
+            if int(data["version"]) != ANNOTATION_VERSION:
+                raise ValueError(f"{path}: annotation version {int(data['version'])}, expected {ANNOTATION_VERSION}")
+            kw = {f.name: data[f.name] for f in fields(cls)}
+        kw["object_id"] = str(kw["object_id"])
+        return cls(**kw)
+
+
+# ----------------------------------------------------------------------------------------------
+# the hand's boxes for any opening
+
+
+def _box_arrays():
+    closed, open_ = gripper.hand_boxes(0.0), gripper.hand_boxes(gripper.MAX_OPENING)
+    centre0 = np.array([b.center for b in closed])
+    slope = (np.array([b.center for b in open_]) - centre0) / gripper.MAX_OPENING
+    half = np.array([b.size for b in closed]) / 2
+    return centre0, slope, half
+
+
+_BOX_CENTRE0, _BOX_SLOPE, _BOX_HALF = _box_arrays()
+
+
+def hand_collision(points: np.ndarray, X: np.ndarray, openings: np.ndarray, margin: float = 0.0,
+                   coarse: int = 400) -> np.ndarray:
+    """(N,) mask of the hand poses X (N, 4, 4) at finger ``openings`` (N,) that have any of ``points``
+    (P, 3) (same frame) inside a hand collision box grown by ``margin``.
+
+    Two passes: a subset of ``coarse`` points finds most collisions cheaply, then every point is tested for
+    the poses still free."""
+    X = np.asarray(X, dtype=np.float64).reshape(-1, 4, 4)
+    openings = np.broadcast_to(np.asarray(openings, dtype=np.float64), (len(X),))
+    pts = np.asarray(points, dtype=np.float32).reshape(-1, 3)
+    hit = np.zeros(len(X), dtype=bool)
+    if len(pts) == 0 or len(X) == 0:
+        return hit
+    if len(pts) > 2 * coarse:
+        sub = pts[np.linspace(0, len(pts) - 1, coarse).astype(np.int64)]
+        hit = _hand_collision(sub, X, openings, margin)
+    free = np.flatnonzero(~hit)
+    hit[free] = _hand_collision(pts, X[free], openings[free], margin)
+    return hit
+
+
+def _hand_collision(pts, X, openings, margin, block: int = 1 << 21):
+    hit = np.zeros(len(X), dtype=bool)
+    step = max(1, block // len(pts))
+    half = (_BOX_HALF + margin).astype(np.float32)
+    for s in range(0, len(X), step):
+        e = min(s + step, len(X))
+        R = X[s:e, :3, :3].astype(np.float32)                      # (g, 3, 3)
+        t = X[s:e, :3, 3].astype(np.float32)
+        # local coordinates of every point for every grasp by one GEMM: (P, 3) @ (3, 3g)
+        local = (pts @ R.transpose(1, 2, 0).reshape(3, -1)).reshape(len(pts), 3, -1)
+        local -= np.einsum("gk,gki->ig", t, R)[None]               # (P, 3, g)
+        h = np.zeros(e - s, dtype=bool)
+        for b in range(len(half)):
+            c = (_BOX_CENTRE0[b][:, None] + _BOX_SLOPE[b][:, None] * openings[None, s:e]).astype(np.float32)
+            live = np.flatnonzero(~h)
+            if len(live) == 0:
+                break
+            lb = local[:, :, live]
+            inside = np.abs(lb[:, 0] - c[0, live]) <= half[b, 0]
+            inside &= np.abs(lb[:, 1] - c[1, live]) <= half[b, 1]
+            inside &= np.abs(lb[:, 2] - c[2, live]) <= half[b, 2]
+            h[live] = inside.any(axis=0)
+        hit[s:e] = h
+    return hit
+
+
+def pad_rays(X: np.ndarray, openings: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Origins (N, 2, 3) of the left (+y) and right pad-centre rays and their directions (N, 2, 3)."""
+    R, t = X[:, :3, :3], X[:, :3, 3]
+    y, z = R[:, :, 1], R[:, :, 2]
+    q = (openings / 2)[:, None]
+    centre = t + gripper.BASELINE_DEPTH * z
+    origins = np.stack([centre + q * y, centre - q * y], axis=1)
+    directions = np.stack([-y, y], axis=1)
+    return origins, directions
+
+
+def grasp_contacts(triangles: np.ndarray, face_normals: np.ndarray, X: np.ndarray, openings: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Pad-ray contacts of the poses X (N, 4, 4): (contacts (N, 2, 3), normals (N, 2, 3), ok (N,),
+    widths (N,)). ok: both rays hit a surface facing them within the opening, in order."""
+    X = np.asarray(X, dtype=np.float64).reshape(-1, 4, 4)
+    openings = np.asarray(openings, dtype=np.float64).reshape(-1)
+    o, d = pad_rays(X, openings)
+    # poses turned about their closing line share their pad rays: cast each distinct ray once
+    rays = np.concatenate([o.reshape(-1, 3), d.reshape(-1, 3), np.repeat(openings, 2)[:, None]], axis=1)
+    unique, inverse = np.unique(np.round(rays, 9), axis=0, return_inverse=True)
+    t, f = raycast.first_hits(triangles, unique[:, :3], unique[:, 3:6], t_min=0.0, t_max=unique[:, 6])
+    t, f = t[inverse.reshape(-1)].reshape(-1, 2), f[inverse.reshape(-1)].reshape(-1, 2)
+    contacts = o + d * np.where(np.isfinite(t), t, np.nan)[..., None]
+    normals = np.where(f[..., None] >= 0, face_normals[np.maximum(f, 0)], np.nan)
+    facing = np.einsum("nik,nik->ni", np.nan_to_num(normals), d) < 0
+    ok = np.all(f >= 0, axis=1) & np.all(facing, axis=1) & (t.sum(axis=1) <= openings + 1e-9)
+    widths = np.where(ok, openings - t.sum(axis=1), np.nan)
+    return contacts, normals, ok, widths
+
+
+def friction_ok(normals: np.ndarray, X: np.ndarray, mu: float = FRICTION) -> np.ndarray:
+    """(N,) both contacts' closing lines inside the friction cones (normals (N, 2, 3) outward)."""
+    y = X[:, :3, 1]
+    cos_limit = np.cos(np.arctan(mu))
+    left = np.einsum("nk,nk->n", np.nan_to_num(normals[:, 0]), y)     # inward normal . (-y) = n . y
+    right = -np.einsum("nk,nk->n", np.nan_to_num(normals[:, 1]), y)
+    return (left >= cos_limit) & (right >= cos_limit)
+
+
+@dataclass
+class MeshQuery:
+    """Precomputed geometry of a set of closed parts in one frame: triangles, normals, surface samples."""
+
+    triangles: np.ndarray
+    face_normals: np.ndarray
+    parts_triangles: list[np.ndarray]
+    surface_points: np.ndarray
+
+    @classmethod
+    def from_object(cls, obj: ProceduralObject, seed: int = 0, spacing: float = 0.003,
+                    max_points: int = 8000) -> MeshQuery:
+        return cls.from_parts(obj.parts, seed, spacing, max_points)
+
+    @classmethod
+    def from_parts(cls, parts, seed: int = 0, spacing: float = 0.003, max_points: int = 8000,
+                   transform: np.ndarray | None = None) -> MeshQuery:
+        import trimesh
+
+        parts = [p.copy() for p in parts]
+        if transform is not None:
+            for p in parts:
+                p.apply_transform(transform)
+        mesh = trimesh.util.concatenate(parts) if len(parts) > 1 else parts[0]
+        n = int(np.clip(mesh.area / spacing ** 2, 500, max_points))
+        samples, _ = trimesh.sample.sample_surface(mesh, n, seed=seed)
+        pts = np.vstack([samples, mesh.vertices])
+        return cls(np.asarray(mesh.triangles), np.asarray(mesh.face_normals),
+                   [np.asarray(p.triangles) for p in parts], pts)
+
+
+def label_poses(query: MeshQuery, X: np.ndarray, openings: np.ndarray, mu: float = FRICTION,
+                margin: float = 0.0) -> dict[str, np.ndarray]:
+    """The analytic label of arbitrary hand poses against one mesh set (see the module docstring)."""
+    X = np.asarray(X, dtype=np.float64).reshape(-1, 4, 4)
+    openings = np.asarray(openings, dtype=np.float64).reshape(-1)
+    contacts, normals, ok, widths = grasp_contacts(query.triangles, query.face_normals, X, openings)
+    fric = friction_ok(normals, X, mu) & ok
+    free = np.zeros(len(X), dtype=bool)
+    todo = np.flatnonzero(fric)
+    if len(todo):
+        coll = hand_collision(query.surface_points, X[todo], openings[todo], margin)
+        # a hand box wholly inside a part has no surface point in it: test the box centres too
+        cand = todo[~coll]
+        if len(cand):
+            c = _BOX_CENTRE0[None] + _BOX_SLOPE[None] * openings[cand, None, None]
+            centres = np.einsum("nij,nbj->nbi", X[cand, :3, :3], c) + X[cand, None, :3, 3]
+            inside = raycast.contains(query.parts_triangles, centres.reshape(-1, 3)).reshape(len(cand), -1)
+            free[cand] = ~inside.any(axis=1)
+    return {"contacts": contacts, "normals": normals, "widths": widths, "contacts_ok": ok,
+            "friction_ok": fric, "collision_free": free, "positive": ok & fric & free}
+
+
+def sample_candidates(query: MeshQuery, rng: np.random.Generator, n_samples: int = 1000, n_approach: int = 8,
+                      cone: float = SAMPLING_CONE, mesh=None) -> tuple[np.ndarray, np.ndarray]:
+    """Antipodal candidate poses (N, 4, 4) and their openings (N,), see the module docstring."""
+    import trimesh
+
+    pts, faces = trimesh.sample.sample_surface(mesh, n_samples, seed=int(rng.integers(1 << 31)))
+    n = mesh.face_normals[faces]
+    b = _random_in_cone(-n, cone, rng)
+    t, f = raycast.first_hits(query.triangles, pts, b, t_min=1e-6, t_max=gripper.MAX_GRASP_WIDTH)
+    exiting = (f >= 0) & (np.einsum("nk,nk->n", query.face_normals[np.maximum(f, 0)], b) > 0)
+    keep = exiting & (t >= 0.002)
+    pts, b, w = pts[keep], b[keep], t[keep]
+    m = pts + b * (w / 2)[:, None]
+    u = _perpendicular(b)
+    v = np.cross(b, u)
+    theta = rng.uniform(0, 2 * np.pi, len(b))[:, None] + np.arange(n_approach)[None] * (2 * np.pi / n_approach)
+    a = np.cos(theta)[..., None] * u[:, None] + np.sin(theta)[..., None] * v[:, None]  # (K, A, 3)
+    bb = np.broadcast_to(b[:, None], a.shape)
+    X = np.zeros((*a.shape[:2], 4, 4))
+    X[..., :3, 0] = np.cross(bb, a)
+    X[..., :3, 1] = bb
+    X[..., :3, 2] = a
+    X[..., :3, 3] = m[:, None] - gripper.BASELINE_DEPTH * a
+    X[..., 3, 3] = 1.0
+    openings = np.broadcast_to(gripper.opening_for_width(w)[:, None], a.shape[:2])
+    return X.reshape(-1, 4, 4), openings.reshape(-1).copy()
+
+
+def annotate_object(obj: ProceduralObject, n_samples: int = 1000, n_approach: int = 8, mu: float = FRICTION,
+                    seed: int = 0) -> Annotation:
+    """All candidates of ``obj`` with their analytic labels."""
+    rng = np.random.default_rng([obj.seed, seed, 7])
+    query = MeshQuery.from_object(obj, seed=int(rng.integers(1 << 31)))
+    X, openings = sample_candidates(query, rng, n_samples, n_approach, mesh=obj.mesh)
+    lab = label_poses(query, X, openings, mu)
+    return Annotation(obj.object_id, X.astype(np.float32), np.nan_to_num(lab["widths"]).astype(np.float32),
+                      openings.astype(np.float32), lab["contacts"].astype(np.float32), lab["contacts_ok"],
+                      lab["friction_ok"], lab["collision_free"], lab["positive"])
+
+
+def annotation_path(object_id: str, cache: str | Path = DEFAULT_CACHE) -> Path:
+    return Path(cache) / "annotations" / f"{object_id}.npz"
+
+
+def annotate_cached(object_id: str, cache: str | Path = DEFAULT_CACHE, **kwargs) -> Path:
+    """Annotate ``object_id`` unless its cache file exists; returns the file (worker entry point)."""
+    from grasping.data.objects import object_by_id
+
+    path = annotation_path(object_id, cache)
+    if not path.is_file():
+        annotate_object(object_by_id(object_id), **kwargs).save(path)
+    return path
+
+
+def _random_in_cone(axis: np.ndarray, half_angle: float, rng: np.random.Generator) -> np.ndarray:
+    """Unit vectors uniformly distributed (in solid angle) within ``half_angle`` of each axis (N, 3)."""
+    cos_t = rng.uniform(np.cos(half_angle), 1.0, len(axis))
+    phi = rng.uniform(0, 2 * np.pi, len(axis))
+    sin_t = np.sqrt(1 - cos_t ** 2)
+    u = _perpendicular(axis)
+    v = np.cross(axis, u)
+    d = cos_t[:, None] * axis + sin_t[:, None] * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v)
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def _perpendicular(v: np.ndarray) -> np.ndarray:
+    ref = np.where(np.abs(v[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
+    u = np.cross(v, ref)
+    return u / np.linalg.norm(u, axis=1, keepdims=True)

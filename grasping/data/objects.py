@@ -1,0 +1,498 @@
+"""Procedural household-sized training objects (a few cm to ~30 cm), deterministic from a seed.
+
+Every object is a list of closed, consistently oriented triangle meshes ("parts"; a mug is its body and its
+handle, a union of primitives is its primitives) whose concatenation is :attr:`ProceduralObject.mesh`
+(watertight: every edge in exactly two faces). Parts may overlap; nothing here needs a boolean engine.
+Frame O of an object: metres, +z up in its canonical resting pose, the bottom of the bounding box at z = 0,
+the box centred on the z axis. The canonical pose is stable (flat or wide bottom, lowest centre of mass);
+:func:`stable_poses` gives the others that scenes sample from.
+
+Object ids are ``<split>-<index:05d>-<kind>``; the seed is derived from (split, index) so the train and
+held-out ("heldout") splits never share a seed. Evaluation objects of the simulator (``models/objects``)
+are never generated here (a test checks names and geometric fingerprints).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+import trimesh
+
+SPLITS = {"train": 1, "heldout": 2, "test": 3}
+"""Seed namespaces: the object seed is SeedSequence([code, index])."""
+
+KINDS = {
+    "box": 1.0, "cylinder": 1.0, "bottle": 1.2, "revolved": 1.0, "mug": 1.0, "cup": 0.8, "bowl": 0.6,
+    "cone": 0.5, "capsule": 0.7, "ellipsoid": 0.7, "superquadric": 1.2, "extrusion": 1.0, "union": 1.3,
+}
+"""Kinds and their relative frequencies."""
+
+N_SEGMENTS = 32
+"""Angular resolution of revolved shapes."""
+
+
+@dataclass
+class ProceduralObject:
+    """A generated object: ``parts`` (closed meshes in O), its kind, id and seed."""
+
+    object_id: str
+    kind: str
+    seed: int
+    parts: list[trimesh.Trimesh]
+    params: dict = field(default_factory=dict)
+
+    @cached_property
+    def mesh(self) -> trimesh.Trimesh:
+        """All parts in one mesh (watertight: each part is closed)."""
+        return trimesh.util.concatenate(self.parts) if len(self.parts) > 1 else self.parts[0].copy()
+
+    @property
+    def extents(self) -> np.ndarray:
+        return self.mesh.extents
+
+    @cached_property
+    def volume(self) -> float:
+        """Sum of the part volumes (overlaps counted twice: a slight overestimate for unions)."""
+        return float(sum(p.volume for p in self.parts))
+
+    def fingerprint(self) -> np.ndarray:
+        """See :func:`fingerprint`."""
+        return fingerprint(self.mesh)
+
+
+def fingerprint(mesh: trimesh.Trimesh) -> np.ndarray:
+    """Pose-invariant geometric signature: sorted principal extents (m), hull volume (m^3), area (m^2)."""
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    c = v - v.mean(axis=0)
+    _, _, axes = np.linalg.svd(c, full_matrices=False)
+    proj = c @ axes.T
+    ext = np.sort(proj.max(axis=0) - proj.min(axis=0))
+    return np.array([*ext, mesh.convex_hull.volume, mesh.area])
+
+
+def object_seed(split: str, index: int) -> int:
+    if split not in SPLITS:
+        raise ValueError(f"unknown split {split!r}; expected one of {sorted(SPLITS)}")
+    return int(np.random.SeedSequence([SPLITS[split], int(index)]).generate_state(1)[0])
+
+
+def object_id(split: str, index: int) -> str:
+    return f"{split}-{index:05d}-{_kind_for(object_seed(split, index))}"
+
+
+def parse_object_id(oid: str) -> tuple[str, int]:
+    split, index, _ = oid.split("-", 2)
+    return split, int(index)
+
+
+def _kind_for(seed: int) -> str:
+    rng = np.random.default_rng([seed, 0])
+    names = list(KINDS)
+    p = np.array([KINDS[k] for k in names])
+    return names[rng.choice(len(names), p=p / p.sum())]
+
+
+def make_object(split: str, index: int) -> ProceduralObject:
+    """The object ``index`` of ``split`` (same arguments, same mesh)."""
+    seed = object_seed(split, index)
+    kind = _kind_for(seed)
+    rng = np.random.default_rng([seed, 1])
+    parts, params = _BUILDERS[kind](rng)
+    parts = [_clean(p) for p in parts]
+    parts = _canonical(parts)
+    return ProceduralObject(f"{split}-{index:05d}-{kind}", kind, seed, parts, params)
+
+
+def object_by_id(oid: str) -> ProceduralObject:
+    split, index = parse_object_id(oid)
+    obj = make_object(split, index)
+    if obj.object_id != oid:
+        raise ValueError(f"object id {oid!r} does not match its seed (got {obj.object_id!r})")
+    return obj
+
+
+def stable_poses(obj: ProceduralObject, max_poses: int = 6, min_probability: float = 0.03
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """(X (P, 4, 4), probabilities (P,)) resting poses of ``obj`` on the plane z = 0 (quasi-static drop
+    onto hull faces, trimesh); the canonical pose is first. Each X maps O to a frame whose z = 0 is the
+    support plane, the object centred at the origin in x, y."""
+    mesh = obj.mesh
+    transforms, probs = trimesh.poses.compute_stable_poses(mesh, center_mass=mesh.center_mass, n_samples=1)
+    out, p = [np.eye(4)], [1.0]
+    for X, pr in zip(transforms, probs, strict=True):
+        if pr < min_probability or len(out) >= max_poses:
+            continue
+        if np.allclose(X[:3, 2] @ np.array([0, 0, 1.0]), 1.0, atol=1e-3) and abs(X[2, 3]) < 1e-3:
+            continue  # the canonical pose again
+        v = mesh.vertices @ X[:3, :3].T + X[:3, 3]
+        X = X.copy()
+        X[:3, 3] -= [(v[:, 0].max() + v[:, 0].min()) / 2, (v[:, 1].max() + v[:, 1].min()) / 2, v[:, 2].min()]
+        out.append(X)
+        p.append(float(pr))
+    p = np.array(p)
+    return np.array(out), p / p.sum()
+
+
+# ----------------------------------------------------------------------------------------------
+# mesh construction
+
+
+def revolve(profile_rz: np.ndarray, n_segments: int = N_SEGMENTS) -> trimesh.Trimesh:
+    """Closed solid of revolution about z from a profile polyline (K, 2) of (r, z) that starts and ends on
+    the axis (r = 0) and has r > 0 in between (the polygon it closes with the axis must be simple)."""
+    prof = np.asarray(profile_rz, dtype=np.float64)
+    if prof[0, 0] != 0 or prof[-1, 0] != 0 or np.any(prof[1:-1, 0] <= 0):
+        raise ValueError("profile must start and end on the axis with r > 0 in between")
+    inner = prof[1:-1]
+    k = len(inner)
+    ang = np.linspace(0, 2 * np.pi, n_segments, endpoint=False)
+    ring = np.stack([inner[:, :1] * np.cos(ang), inner[:, :1] * np.sin(ang),
+                     np.repeat(inner[:, 1:], n_segments, axis=1)], axis=-1).reshape(-1, 3)
+    bottom, top = k * n_segments, k * n_segments + 1
+    verts = np.vstack([ring, [0, 0, prof[0, 1]], [0, 0, prof[-1, 1]]])
+    j = np.arange(n_segments)
+    jn = (j + 1) % n_segments
+    faces = [np.stack([np.full(n_segments, bottom), jn, j], axis=1)]
+    for i in range(k - 1):
+        a, b = i * n_segments + j, i * n_segments + jn
+        c, d = (i + 1) * n_segments + j, (i + 1) * n_segments + jn
+        faces += [np.stack([a, b, d], 1), np.stack([a, d, c], 1)]
+    last = (k - 1) * n_segments
+    faces.append(np.stack([np.full(n_segments, top), last + j, last + jn], axis=1))
+    mesh = trimesh.Trimesh(verts, np.vstack(faces), process=False)
+    if mesh.volume < 0:
+        mesh.invert()
+    return mesh
+
+
+def tube(path: np.ndarray, radius: float, n_around: int = 12) -> trimesh.Trimesh:
+    """Closed tube of circular section swept along a polyline (K, 3), capped at both ends."""
+    path = np.asarray(path, dtype=np.float64)
+    k = len(path)
+    tangents = np.gradient(path, axis=0)
+    tangents /= np.linalg.norm(tangents, axis=1, keepdims=True)
+    ref = np.array([0.0, 1.0, 0.0]) if abs(tangents[0, 1]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    rings = []
+    ang = np.linspace(0, 2 * np.pi, n_around, endpoint=False)
+    for p, t in zip(path, tangents, strict=True):
+        u = np.cross(t, ref)
+        u /= np.linalg.norm(u)
+        v = np.cross(t, u)
+        rings.append(p + radius * (np.cos(ang)[:, None] * u + np.sin(ang)[:, None] * v))
+    verts = np.vstack(rings + [path[:1], path[-1:]])
+    j = np.arange(n_around)
+    jn = (j + 1) % n_around
+    faces = []
+    for i in range(k - 1):
+        a, b = i * n_around + j, i * n_around + jn
+        c, d = a + n_around, b + n_around
+        faces += [np.stack([a, b, d], 1), np.stack([a, d, c], 1)]
+    s, e = k * n_around, k * n_around + 1
+    faces.append(np.stack([np.full(n_around, s), jn, j], 1))
+    last = (k - 1) * n_around
+    faces.append(np.stack([np.full(n_around, e), last + j, last + jn], 1))
+    mesh = trimesh.Trimesh(verts, np.vstack(faces), process=False)
+    if mesh.volume < 0:
+        mesh.invert()
+    return mesh
+
+
+def superquadric(a: float, b: float, c: float, e1: float, e2: float, subdivisions: int = 3) -> trimesh.Trimesh:
+    """Superellipsoid with semi-axes a, b, c and exponents e1 (vertical), e2 (horizontal), as a radially
+    mapped icosphere (closed, star-shaped; convex for e1, e2 <= 2)."""
+    sphere = trimesh.creation.icosphere(subdivisions)
+    d = sphere.vertices
+    with np.errstate(divide="ignore"):
+        f = ((np.abs(d[:, 0] / a) ** (2 / e2) + np.abs(d[:, 1] / b) ** (2 / e2)) ** (e2 / e1)
+             + np.abs(d[:, 2] / c) ** (2 / e1))
+    r = f ** (-e1 / 2)
+    return trimesh.Trimesh(d * r[:, None], sphere.faces.copy(), process=False)
+
+
+def extrude(polygon_xy: np.ndarray, height: float) -> trimesh.Trimesh:
+    """Closed prism of a simple polygon (K, 2) (counter-clockwise or not) from z = 0 to z = height."""
+    poly = np.asarray(polygon_xy, dtype=np.float64)
+    if _signed_area(poly) < 0:
+        poly = poly[::-1]
+    tris = _ear_clip(poly)
+    k = len(poly)
+    verts = np.vstack([np.c_[poly, np.zeros(k)], np.c_[poly, np.full(k, height)]])
+    faces = [tris[:, ::-1], tris + k]
+    i = np.arange(k)
+    n = (i + 1) % k
+    faces += [np.stack([i, n, n + k], 1), np.stack([i, n + k, i + k], 1)]
+    mesh = trimesh.Trimesh(verts, np.vstack(faces), process=False)
+    if mesh.volume < 0:
+        mesh.invert()
+    return mesh
+
+
+def _signed_area(p: np.ndarray) -> float:
+    x, y = p[:, 0], p[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def _ear_clip(poly: np.ndarray) -> np.ndarray:
+    """Triangles (K-2, 3) of a counter-clockwise simple polygon, by ear clipping."""
+    idx = list(range(len(poly)))
+    tris = []
+    guard = 0
+    while len(idx) > 3 and guard < 10000:
+        guard += 1
+        for m in range(len(idx)):
+            i0, i1, i2 = idx[m - 1], idx[m], idx[(m + 1) % len(idx)]
+            a, b, c = poly[i0], poly[i1], poly[i2]
+            if (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]) <= 1e-12:
+                continue  # reflex or degenerate
+            others = [poly[j] for j in idx if j not in (i0, i1, i2)]
+            if any(_in_triangle(p, a, b, c) for p in others):
+                continue
+            tris.append((i0, i1, i2))
+            idx.pop(m)
+            break
+        else:
+            raise ValueError("polygon is not simple")
+    tris.append(tuple(idx))
+    return np.array(tris)
+
+
+def _in_triangle(p, a, b, c) -> bool:
+    def cross(o, u, v):
+        return (u[0] - o[0]) * (v[1] - o[1]) - (u[1] - o[1]) * (v[0] - o[0])
+    d1, d2, d3 = cross(a, b, p), cross(b, c, p), cross(c, a, p)
+    return d1 > 1e-12 and d2 > 1e-12 and d3 > 1e-12
+
+
+def _clean(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    mesh = trimesh.Trimesh(mesh.vertices, mesh.faces, process=True)  # merges duplicate vertices
+    mesh.update_faces(mesh.nondegenerate_faces())
+    mesh.remove_unreferenced_vertices()
+    if mesh.volume < 0:
+        mesh.invert()
+    return mesh
+
+
+def _canonical(parts: list[trimesh.Trimesh]) -> list[trimesh.Trimesh]:
+    v = np.vstack([p.vertices for p in parts])
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    shift = -np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]])
+    out = []
+    for p in parts:
+        q = p.copy()
+        q.apply_translation(shift)
+        out.append(q)
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# the kinds. Lengths in metres; ``u(lo, hi)`` draws uniformly.
+
+
+def _graspable(rng, lo=0.02, hi=0.075) -> float:
+    """A dimension the hand can span (most objects get at least one)."""
+    return float(rng.uniform(lo, hi))
+
+
+def _box(rng):
+    a = _graspable(rng, 0.02, 0.08)
+    b = float(rng.uniform(0.03, 0.2))
+    c = float(rng.uniform(0.02, 0.3)) if rng.random() < 0.5 else float(rng.uniform(0.02, 0.1))
+    dims = rng.permutation([a, b, c])
+    dims[2] = min(dims[2], max(dims[0], dims[1]) * 1.8)  # tall boxes stand if not too slender
+    mesh = trimesh.creation.box(dims)
+    mesh.apply_translation([0, 0, dims[2] / 2])
+    return [mesh], {"size": dims.tolist()}
+
+
+def _cylinder(rng):
+    r = _graspable(rng, 0.015, 0.075) / 2 if rng.random() < 0.8 else float(rng.uniform(0.04, 0.1))
+    h = float(rng.uniform(0.02, 0.25))
+    bevel = float(rng.uniform(0, min(r, h) * 0.2))
+    prof = [(0, 0), (r - bevel, 0), (r, bevel), (r, h - bevel), (r - bevel, h), (0, h)]
+    return [revolve(_dedupe(prof))], {"radius": r, "height": h}
+
+
+def _bottle(rng):
+    r = _graspable(rng, 0.03, 0.09) / 2
+    hb = float(rng.uniform(0.06, 0.2))
+    rn = float(rng.uniform(0.008, max(0.009, r * 0.6)))
+    sh = float(rng.uniform(0.01, 0.05))
+    hn = float(rng.uniform(0.015, 0.06))
+    rc = rn * float(rng.uniform(1.0, 1.3))
+    hc = float(rng.uniform(0.0, 0.025))
+    z = [0, hb, hb + sh, hb + sh + hn]
+    prof = [(0, 0), (r * 0.95, 0), (r, 0.005), (r, z[1]), (rn, z[2]), (rn, z[3])]
+    if hc > 0.004:
+        prof += [(rc, z[3]), (rc, z[3] + hc), (0, z[3] + hc)]
+    else:
+        prof += [(0, z[3])]
+    return [revolve(_dedupe(prof))], {"radius": r, "height": prof[-1][1]}
+
+
+def _revolved(rng):
+    h = float(rng.uniform(0.04, 0.28))
+    n = int(rng.integers(4, 8))
+    base = _graspable(rng, 0.02, 0.09) / 2
+    radii = np.clip(base * (1 + 0.45 * rng.standard_normal(n)), 0.006, 0.07)
+    zs = np.linspace(0, h, n)
+    zf = np.linspace(0, h, 16)
+    rf = np.interp(zf, zs, radii)
+    rf = np.convolve(np.pad(rf, 1, mode="edge"), [0.25, 0.5, 0.25], mode="valid")
+    prof = [(0, 0)] + [(float(r), float(z)) for r, z in zip(rf, zf, strict=True)] + [(0, h)]
+    return [revolve(prof)], {"height": h}
+
+
+def _cup_profile(r_bot, r_top, h, wall, bottom):
+    return [(0, 0), (r_bot, 0), (r_top, h), (r_top - wall, h), (r_bot - wall, bottom), (0, bottom)]
+
+
+def _cup(rng):
+    r_top = float(rng.uniform(0.025, 0.06))
+    r_bot = r_top * float(rng.uniform(0.6, 1.0))
+    h = float(rng.uniform(0.05, 0.14))
+    wall = float(rng.uniform(0.002, 0.006))
+    return [revolve(_cup_profile(r_bot, r_top, h, wall, wall * 1.5))], {"radius": r_top, "height": h}
+
+
+def _mug(rng):
+    r = float(rng.uniform(0.03, 0.05))
+    h = float(rng.uniform(0.07, 0.12))
+    wall = float(rng.uniform(0.003, 0.007))
+    body = revolve(_cup_profile(r, r, h, wall, 0.008))
+    tr = float(rng.uniform(0.004, 0.008))
+    reach = float(rng.uniform(0.02, 0.035))
+    z0, z1 = h * float(rng.uniform(0.15, 0.3)), h * float(rng.uniform(0.7, 0.9))
+    t = np.linspace(-np.pi / 2, np.pi / 2, 14)
+    zc, hz = (z0 + z1) / 2, (z1 - z0) / 2
+    path = np.stack([r - wall / 2 + reach * np.cos(t), np.zeros_like(t), zc + hz * np.sin(t)], axis=1)
+    path[0, 0] = path[-1, 0] = r - wall / 2  # ends buried in the wall
+    return [body, tube(path, tr)], {"radius": r, "height": h}
+
+
+def _bowl(rng):
+    r = float(rng.uniform(0.05, 0.12))
+    h = float(rng.uniform(0.035, min(0.09, r)))
+    wall = float(rng.uniform(0.003, 0.007))
+    foot = r * float(rng.uniform(0.3, 0.55))
+    s = np.linspace(0, 1, 10)
+    outer = [(foot + (r - foot) * np.sin(si * np.pi / 2), h * si ** 1.3) for si in s]
+    inner = [(max(rr - wall, 0.002), z + wall if i == 0 else z) for i, (rr, z) in enumerate(outer)][::-1]
+    inner[0] = (outer[-1][0] - wall, h)
+    prof = [(0, 0)] + outer + inner[:-1] + [(inner[-1][0], wall), (0, wall)]
+    return [revolve(_dedupe(prof))], {"radius": r, "height": h}
+
+
+def _cone(rng):
+    r = float(rng.uniform(0.02, 0.07))
+    h = float(rng.uniform(0.04, 0.2))
+    rt = float(rng.uniform(0.003, r * 0.6))
+    return [revolve([(0, 0), (r, 0), (rt, h), (0, h)])], {"radius": r, "height": h}
+
+
+def _capsule(rng):
+    r = _graspable(rng, 0.02, 0.075) / 2
+    length = float(rng.uniform(0.02, 0.2))
+    mesh = trimesh.creation.capsule(height=length, radius=r, count=[N_SEGMENTS, N_SEGMENTS // 2])
+    if rng.random() < 0.7:  # lying down
+        mesh.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [0, 1, 0]))
+    return [mesh], {"radius": r, "length": length}
+
+
+def _ellipsoid(rng):
+    axes = np.sort([_graspable(rng, 0.025, 0.08) / 2, rng.uniform(0.015, 0.08), rng.uniform(0.015, 0.12)])
+    a, b, c = axes[2], axes[1], axes[0]  # shortest axis vertical: the stable rest
+    return [superquadric(a, b, c, 1.0, 1.0)], {"axes": [a, b, c]}
+
+
+def _superquadric(rng):
+    dims = [_graspable(rng, 0.02, 0.08) / 2, rng.uniform(0.015, 0.1), rng.uniform(0.015, 0.12)]
+    dims = rng.permutation(dims)
+    e1, e2 = float(rng.uniform(0.2, 1.6)), float(rng.uniform(0.2, 1.6))
+    return [superquadric(dims[0], dims[1], dims[2], e1, e2)], {"semi_axes": list(map(float, dims)), "e": [e1, e2]}
+
+
+def _extrusion(rng):
+    shape = str(rng.choice(["L", "T", "U"]))
+    w = _graspable(rng, 0.015, 0.05)
+    a, b = float(rng.uniform(0.06, 0.25)), float(rng.uniform(0.05, 0.2))
+    if shape == "L":
+        poly = [(0, 0), (a, 0), (a, w), (w, w), (w, b), (0, b)]
+    elif shape == "T":
+        poly = [(0, b - w), ((a - w) / 2, b - w), ((a - w) / 2, 0), ((a + w) / 2, 0), ((a + w) / 2, b - w),
+                (a, b - w), (a, b), (0, b)]
+    else:
+        b = max(b, 2 * w + 0.02)
+        poly = [(0, 0), (a, 0), (a, b), (a - w, b), (a - w, w), (w, w), (w, b), (0, b)]
+    thickness = _graspable(rng, 0.012, 0.07)
+    mesh = extrude(np.array(poly), thickness)
+    return [mesh], {"shape": shape, "width": w, "thickness": thickness}
+
+
+def _primitive(rng, size_scale=1.0):
+    kind = str(rng.choice(["box", "cylinder", "sphere", "capsule"]))
+    if kind == "box":
+        m = trimesh.creation.box(rng.uniform(0.015, 0.12, 3) * size_scale)
+    elif kind == "cylinder":
+        m = trimesh.creation.cylinder(radius=rng.uniform(0.008, 0.04) * size_scale,
+                                      height=rng.uniform(0.02, 0.2) * size_scale, sections=N_SEGMENTS)
+    elif kind == "sphere":
+        m = trimesh.creation.icosphere(2, radius=rng.uniform(0.01, 0.045) * size_scale)
+    else:
+        m = trimesh.creation.capsule(height=rng.uniform(0.01, 0.12) * size_scale,
+                                     radius=rng.uniform(0.008, 0.035) * size_scale, count=[16, 8])
+    return m
+
+
+def _union(rng):
+    n = int(rng.integers(2, 5))
+    parts = [_primitive(rng)]
+    for _ in range(n - 1):
+        m = _primitive(rng, 0.8)
+        m.apply_transform(trimesh.transformations.random_rotation_matrix(rng.random(3)))
+        anchor = parts[int(rng.integers(len(parts)))]
+        # attach on the anchor's surface so that the parts overlap
+        pts = anchor.sample(1) if False else anchor.vertices[int(rng.integers(len(anchor.vertices)))]
+        m.apply_translation(pts - m.centroid + 0.3 * (anchor.centroid - pts))
+        parts.append(m)
+    # drop it on its widest base: rotate so the smallest principal extent is vertical
+    v = np.vstack([p.vertices for p in parts])
+    _, _, axes = np.linalg.svd(v - v.mean(axis=0), full_matrices=False)
+    R = np.eye(4)
+    R[:3, :3] = axes[[0, 1, 2]]
+    if np.linalg.det(R[:3, :3]) < 0:
+        R[2, :3] *= -1
+    for p in parts:
+        p.apply_transform(R)
+    ext = np.ptp(np.vstack([p.vertices for p in parts]), axis=0)
+    if ext.max() > 0.3:
+        s = 0.3 / ext.max()
+        for p in parts:
+            p.apply_scale(s)
+    return parts, {"n_parts": n}
+
+
+def _dedupe(prof):
+    out = [prof[0]]
+    for p in prof[1:]:
+        if abs(p[0] - out[-1][0]) > 1e-7 or abs(p[1] - out[-1][1]) > 1e-7:
+            out.append(p)
+    return out
+
+
+_BUILDERS = {
+    "box": _box, "cylinder": _cylinder, "bottle": _bottle, "revolved": _revolved, "mug": _mug, "cup": _cup,
+    "bowl": _bowl, "cone": _cone, "capsule": _capsule, "ellipsoid": _ellipsoid, "superquadric": _superquadric,
+    "extrusion": _extrusion, "union": _union,
+}
+assert set(_BUILDERS) == set(KINDS)
+
+
+def mesh_digest(mesh: trimesh.Trimesh) -> str:
+    """Hash of the vertex and face arrays (determinism checks)."""
+    h = hashlib.sha1()
+    h.update(np.ascontiguousarray(np.round(mesh.vertices, 9)).tobytes())
+    h.update(np.ascontiguousarray(mesh.faces).tobytes())
+    return h.hexdigest()
