@@ -471,12 +471,12 @@ def _ik_checks(c: GraspCandidate, scene: PlanningScene, cloud: SceneCloud, confi
         if not r_grasp.success:
             reason = Reason.IK_FAILED_GRASP
         else:
-            r_pre = solve_ik(scene, X_pre, [r_grasp.q], **kw)
+            r_pre = solve_ik(scene, X_pre, [r_grasp.q, q_nominal, q_current], **kw)
             n_ik += 1
             if not r_pre.success or np.max(np.abs(r_pre.q - r_grasp.q)) > config.max_approach_joint_step:
                 reason = Reason.IK_FAILED_PREGRASP
             else:
-                r_lift = solve_ik(scene, X_lift, [r_grasp.q], **kw)
+                r_lift = solve_ik(scene, X_lift, [r_grasp.q, q_nominal, q_current], **kw)
                 n_ik += 1
                 if not r_lift.success or np.max(np.abs(r_lift.q - r_grasp.q)) > config.max_approach_joint_step:
                     reason = Reason.IK_FAILED_LIFT
