@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from grasping.cloud import checked_cloud
 from grasping.contact_graspnet import ops
 from grasping.contact_graspnet import representation as rep
 from grasping.contact_graspnet.model import ContactGraspNet
@@ -54,27 +55,26 @@ class ContactGraspNetGenerator:
         set. ``local_regions`` (needs segments) runs the network once per segment on its local region.
         The result is sorted by score, highest first.
         """
-        points, segs = _validated(points_C, segments, local_regions)
-        finite = np.isfinite(points).all(axis=1)
-        points = points[finite]
-        segs = segs[finite] if segs is not None else None
+        points, segs = checked_cloud(points_C, segments)
+        if local_regions and segs is None:
+            raise ValueError("local_regions=True needs per-point segments")
         if len(points) < self.min_points:
             return GraspSet.empty(frame)
         parts = []
         if segs is None:
             grasps, idx = self.run_network(points, seed)
-            parts.append(self._select(grasps, np.full(len(idx), -1), None, frame))
+            parts.append(self.select(grasps, np.full(len(idx), -1), None, frame))
         elif not local_regions:
             grasps, idx = self.run_network(points, seed)
             on = segs[idx]
-            parts += [self._select(grasps, on, s, frame) for s in np.unique(segs[segs >= 0])]
+            parts += [self.select(grasps, on, s, frame) for s in np.unique(segs[segs >= 0])]
         else:
             for s in np.unique(segs[segs >= 0]):
                 region = np.flatnonzero(local_region_mask(points, points[segs == s]))
                 if len(region) < self.min_points:
                     continue
                 grasps, idx = self.run_network(points[region], seed + int(s))
-                parts.append(self._select(grasps, segs[region][idx], s, frame))
+                parts.append(self.select(grasps, segs[region][idx], s, frame))
         parts = [p for p in parts if len(p)]
         if not parts:
             return GraspSet.empty(frame)
@@ -106,7 +106,10 @@ class ContactGraspNetGenerator:
                           np.full(len(idx), -1), "C")
         return grasps, idx
 
-    def _select(self, grasps: GraspSet, on_segment: np.ndarray, segment: int | None, frame: str) -> GraspSet:
+    def select(self, grasps: GraspSet, on_segment: np.ndarray, segment: int | None, frame: str) -> GraspSet:
+        """The paper's selection among raw predictions: those on ``segment`` (all if None) with score above
+        the threshold (the fallback one if fewer than min_grasps), farthest-point-sampled to max_grasps
+        starting from the best; labelled with ``segment`` (-1 for None) in ``frame``."""
         member = np.ones(len(grasps), bool) if segment is None else on_segment == segment
         keep = member & (grasps.scores > self.score_threshold)
         if keep.sum() < self.min_grasps:
@@ -128,23 +131,3 @@ def local_region_mask(points: np.ndarray, segment_points: np.ndarray) -> np.ndar
     extent = (segment_points.max(axis=0) - segment_points.min(axis=0)).max()
     half = np.clip(2 * extent, 0.3, 0.6) / 2
     return np.all(np.abs(points - centre) <= half, axis=1)
-
-
-def _validated(points_C: np.ndarray, segments: np.ndarray | None, local_regions: bool
-               ) -> tuple[np.ndarray, np.ndarray | None]:
-    points = np.asarray(points_C)
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise ValueError(f"points_C must have shape (N, 3), got {points.shape}")
-    if not np.issubdtype(points.dtype, np.number) or np.iscomplexobj(points):
-        raise ValueError(f"points_C must be real numbers, got dtype {points.dtype}")
-    points = points.astype(np.float64)
-    if segments is None:
-        if local_regions:
-            raise ValueError("local_regions=True needs per-point segments")
-        return points, None
-    segs = np.asarray(segments)
-    if segs.shape != (len(points),):
-        raise ValueError(f"segments must have shape ({len(points)},) like points_C, got {segs.shape}")
-    if len(segs) and not np.issubdtype(segs.dtype, np.integer):
-        raise ValueError(f"segments must be integer ids, got dtype {segs.dtype}")
-    return points, segs.astype(np.int64)
