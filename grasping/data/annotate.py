@@ -119,30 +119,59 @@ def hand_collision(points: np.ndarray, X: np.ndarray, openings: np.ndarray, marg
     return hit
 
 
+def _hand_sphere():
+    signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
+    centre = np.array([0.0, 0.0, 0.05])
+    corners = (_BOX_CENTRE0 + np.abs(_BOX_SLOPE) * gripper.MAX_OPENING)[:, None] + signs[None] * _BOX_HALF[:, None]
+    return centre, float(np.linalg.norm(corners - centre, axis=-1).max())
+
+
+_SPHERE_CENTRE, _SPHERE_RADIUS = _hand_sphere()
+
+
 def _hand_collision(pts, X, openings, margin, block: int = 1 << 21):
     hit = np.zeros(len(X), dtype=bool)
     step = max(1, block // len(pts))
     half = (_BOX_HALF + margin).astype(np.float32)
+    p2 = (pts.astype(np.float32) ** 2).sum(1)
+    r2 = np.float32((_SPHERE_RADIUS + margin) ** 2)
     for s in range(0, len(X), step):
         e = min(s + step, len(X))
         R = X[s:e, :3, :3].astype(np.float32)                      # (g, 3, 3)
         t = X[s:e, :3, 3].astype(np.float32)
-        # local coordinates of every point for every grasp by one GEMM: (P, 3) @ (3, 3g)
-        local = (pts @ R.transpose(1, 2, 0).reshape(3, -1)).reshape(len(pts), 3, -1)
-        local -= np.einsum("gk,gki->ig", t, R)[None]               # (P, 3, g)
-        h = np.zeros(e - s, dtype=bool)
+        # cull: points within the hand's bounding sphere, one GEMM for all (point, grasp) pairs
+        c = t + R @ _SPHERE_CENTRE.astype(np.float32)
+        near = (p2[:, None] - 2 * pts @ c.T + (c ** 2).sum(1)[None]) < r2   # (P, g)
+        if near.mean() > 0.1:  # dense: most points are near most hands (the object itself)
+            hit[s:e] = _dense_collision(pts, R, t, openings[s:e], half)
+            continue
+        pi, gi = np.nonzero(near)
+        if len(pi) == 0:
+            continue
+        local = np.einsum("nk,nkj->nj", pts[pi] - t[gi], R[gi])     # R^T (p - t), (K, 3)
+        inside = np.zeros(len(pi), dtype=bool)
         for b in range(len(half)):
-            c = (_BOX_CENTRE0[b][:, None] + _BOX_SLOPE[b][:, None] * openings[None, s:e]).astype(np.float32)
-            live = np.flatnonzero(~h)
-            if len(live) == 0:
-                break
-            lb = local[:, :, live]
-            inside = np.abs(lb[:, 0] - c[0, live]) <= half[b, 0]
-            inside &= np.abs(lb[:, 1] - c[1, live]) <= half[b, 1]
-            inside &= np.abs(lb[:, 2] - c[2, live]) <= half[b, 2]
-            h[live] = inside.any(axis=0)
-        hit[s:e] = h
+            cb = (_BOX_CENTRE0[b][None] + _BOX_SLOPE[b][None] * openings[s + gi][:, None]).astype(np.float32)
+            inside |= np.all(np.abs(local - cb) <= half[b], axis=1)
+        hit[s + np.unique(gi[inside])] = True
     return hit
+
+
+def _dense_collision(pts, R, t, openings, half):
+    local = (pts @ R.transpose(1, 2, 0).reshape(3, -1)).reshape(len(pts), 3, -1)
+    local -= np.einsum("gk,gki->ig", t, R)[None]               # (P, 3, g)
+    h = np.zeros(len(R), dtype=bool)
+    for b in range(len(half)):
+        c = (_BOX_CENTRE0[b][:, None] + _BOX_SLOPE[b][:, None] * openings[None]).astype(np.float32)
+        live = np.flatnonzero(~h)
+        if len(live) == 0:
+            break
+        lb = local[:, :, live]
+        inside = np.abs(lb[:, 0] - c[0, live]) <= half[b, 0]
+        inside &= np.abs(lb[:, 1] - c[1, live]) <= half[b, 1]
+        inside &= np.abs(lb[:, 2] - c[2, live]) <= half[b, 2]
+        h[live] = inside.any(axis=0)
+    return h
 
 
 def pad_rays(X: np.ndarray, openings: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,102 @@
+"""Command line of the offline data pipeline (every step resumable: finished files are skipped).
+
+    python -m grasping.data.generate annotate --split train --count 1000 [--workers 2]
+    python -m grasping.data.generate scenes --split train --objects 1000 --count 2000 --views 4 \\
+        --out .cache/grasping/datasets/train [--workers 2]
+    python -m grasping.data.generate physics --split train --objects 40 --grasps 6   # label vs Drake
+
+Progress goes to stderr (tqdm) and one JSON line per finished chunk to ``<out>/progress.jsonl``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from grasping.data.annotate import DEFAULT_CACHE, annotate_cached, annotation_path
+from grasping.data.objects import object_id
+from grasping.parallel import add_executor_arguments, map_tasks
+
+
+def _annotate_task(args):
+    oid, cache = args
+    t = time.perf_counter()
+    path = annotate_cached(oid, cache)
+    return oid, str(path), time.perf_counter() - t
+
+
+def cmd_annotate(a) -> int:
+    ids = [object_id(a.split, i) for i in range(a.start, a.start + a.count)]
+    todo = [oid for oid in ids if not annotation_path(oid, a.cache).is_file()]
+    log = Path(a.cache) / "annotations" / "progress.jsonl"
+    log.parent.mkdir(parents=True, exist_ok=True)
+    print(f"{len(ids) - len(todo)} of {len(ids)} objects already annotated; {len(todo)} to go", file=sys.stderr)
+    t0 = time.perf_counter()
+    with open(log, "a") as f:
+        for _, (oid, _, dt) in tqdm(map_tasks(_annotate_task, [(o, a.cache) for o in todo], a.executor,
+                                              a.workers, address=a.ray_address), total=len(todo),
+                                    desc="annotate", file=sys.stderr):
+            f.write(json.dumps({"object": oid, "seconds": round(dt, 3), "time": time.time()}) + "\n")
+            f.flush()
+    if todo:
+        wall = time.perf_counter() - t0
+        print(f"annotated {len(todo)} objects in {wall:.0f} s ({wall / len(todo):.2f} s/object wall, "
+              f"{a.workers} worker(s))", file=sys.stderr)
+    return 0
+
+
+def cmd_scenes(a) -> int:
+    from grasping.data.scenes import generate_dataset
+
+    generate_dataset(Path(a.out), split=a.split, n_objects=a.objects, n_scenes=a.count, n_views=a.views,
+                     seed=a.seed, cache=a.cache, executor=a.executor, workers=a.workers,
+                     address=a.ray_address, n_store=a.points)
+    return 0
+
+
+def cmd_physics(a) -> int:
+    from grasping.data.physics import agreement_study
+
+    out = Path(a.out or Path(a.cache) / "physics" / f"{a.split}_agreement.json")
+    summary = agreement_study(a.split, a.objects, a.grasps, cache=a.cache, seed=a.seed, executor=a.executor,
+                              workers=a.workers, address=a.ray_address, out=out)
+    print(json.dumps({k: v for k, v in summary.items() if k != "records"}, indent=1))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m grasping.data.generate", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="cmd", required=True)
+    for name in ("annotate", "scenes", "physics"):
+        s = sub.add_parser(name)
+        s.add_argument("--split", default="train")
+        s.add_argument("--cache", default=str(DEFAULT_CACHE))
+        s.add_argument("--seed", type=int, default=0)
+        add_executor_arguments(s)
+        if name == "annotate":
+            s.add_argument("--count", type=int, default=1000)
+            s.add_argument("--start", type=int, default=0)
+        elif name == "scenes":
+            s.add_argument("--objects", type=int, default=1000, help="object pool: indices 0..N-1 of the split")
+            s.add_argument("--count", type=int, default=1000, help="number of scenes")
+            s.add_argument("--views", type=int, default=4, help="camera views per scene")
+            s.add_argument("--points", type=int, default=20000, help="points stored per view")
+            s.add_argument("--out", required=True)
+        else:
+            s.add_argument("--objects", type=int, default=40)
+            s.add_argument("--grasps", type=int, default=6, help="positives and as many negatives per object")
+            s.add_argument("--out", default=None)
+    a = p.parse_args(argv)
+    np.set_printoptions(precision=4)
+    return {"annotate": cmd_annotate, "scenes": cmd_scenes, "physics": cmd_physics}[a.cmd](a)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,295 @@
+"""Table-top training scenes: 8-12 annotated objects at stable poses, scene-collision-free grasps, views.
+
+World W: the table top is the plane z = 0 (a square of ``TABLE_SIZE``), objects are placed by rejection
+sampling of their footprints (2-D convex hulls, separating-axis test) inside ``PLACEMENT_HALF``. An object's
+positive grasps (from its annotation) are kept when the hand at that pose and opening clears the table
+(no hand-box corner below z = 0) and every other object (surface samples in the hand boxes).
+
+A dataset is a folder of ``scene_<index:06d>.npz`` files plus ``dataset.json``; each scene file holds the
+scene (object ids, poses, grasps) and ``n_views`` rendered views with their per-point labels:
+``points`` (V, N, 3) float32 in C, ``segments`` (V, N) int16 (0 table, k + 1 object k), ``X_WC`` (V, 4, 4),
+``pos_index`` / ``pos_offsets`` (indices of the positive points of view v are
+pos_index[pos_offsets[v]:pos_offsets[v + 1]]), ``pos_X`` (P, 3, 4) float32 their label grasps X_CG (top
+three rows), ``pos_width`` (P,) float32.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import ConvexHull
+
+from grasping import gripper
+from grasping.data import labels as lab
+from grasping.data import render
+from grasping.data.annotate import DEFAULT_CACHE, Annotation, MeshQuery, annotation_path, hand_collision
+from grasping.data.objects import object_by_id, object_id, stable_poses
+
+TABLE_SIZE = 0.8
+PLACEMENT_HALF = 0.3
+N_OBJECTS = (8, 12)
+MAX_GRASPS_PER_OBJECT = 1500
+SCENE_VERSION = 1
+
+
+@dataclass
+class Scene:
+    """Objects (ids (K,), X_WO (K, 4, 4)) and their scene-collision-free grasps: X_WG (G, 4, 4), widths (G,),
+    openings (G,), contacts_W (G, 2, 3), object (G,) index into ids."""
+
+    object_ids: list[str]
+    X_WO: np.ndarray
+    X_WG: np.ndarray
+    widths: np.ndarray
+    openings: np.ndarray
+    contacts_W: np.ndarray
+    grasp_object: np.ndarray
+
+
+@functools.lru_cache(maxsize=2048)
+def _object_data(oid: str):
+    obj = object_by_id(oid)
+    poses, probs = stable_poses(obj)
+    return obj, poses, probs
+
+
+@functools.lru_cache(maxsize=2048)
+def _annotation(oid: str, cache: str) -> Annotation:
+    return Annotation.load(annotation_path(oid, cache)).positives()
+
+
+def _footprint(vertices_W: np.ndarray) -> np.ndarray:
+    xy = vertices_W[:, :2]
+    hull = ConvexHull(xy)
+    return xy[hull.vertices]
+
+
+def _polygons_overlap(a: np.ndarray, b: np.ndarray, gap: float = 0.003) -> bool:
+    for poly in (a, b):
+        edges = np.roll(poly, -1, axis=0) - poly
+        normals = np.stack([-edges[:, 1], edges[:, 0]], axis=1)
+        normals /= np.linalg.norm(normals, axis=1, keepdims=True) + 1e-12
+        pa, pb = a @ normals.T, b @ normals.T
+        if np.any((pa.max(0) + gap < pb.min(0)) | (pb.max(0) + gap < pa.min(0))):
+            return False
+    return True
+
+
+def _yaw(theta: float) -> np.ndarray:
+    c, s = np.cos(theta), np.sin(theta)
+    X = np.eye(4)
+    X[:2, :2] = [[c, -s], [s, c]]
+    return X
+
+
+def sample_scene(pool: list[str], rng: np.random.Generator, cache: str | Path = DEFAULT_CACHE,
+                 n_objects: tuple[int, int] = N_OBJECTS, max_tries: int = 40) -> Scene:
+    """A random scene of objects from ``pool`` (ids with cached annotations)."""
+    cache = str(cache)
+    n = int(rng.integers(n_objects[0], n_objects[1] + 1))
+    candidates = rng.permutation(len(pool))[: 3 * n]
+    ids, poses, feet = [], [], []
+    for k in candidates:
+        if len(ids) == n:
+            break
+        oid = pool[int(k)]
+        obj, stable, probs = _object_data(oid)
+        for _ in range(max_tries):
+            X_rest = stable[rng.choice(len(stable), p=probs)]
+            X = _yaw(rng.uniform(0, 2 * np.pi)) @ X_rest
+            v = obj.mesh.vertices @ X[:3, :3].T + X[:3, 3]
+            lo, hi = v[:, :2].min(0), v[:, :2].max(0)
+            span = np.maximum(PLACEMENT_HALF - (hi - lo) / 2, 0.0)
+            shift = rng.uniform(-span, span) - (lo + hi) / 2
+            X[:2, 3] += shift
+            foot = _footprint(v) + shift
+            if not any(_polygons_overlap(foot, f) for f in feet):
+                ids.append(oid)
+                poses.append(X)
+                feet.append(foot)
+                break
+    return _scene_grasps(ids, np.array(poses), cache, rng)
+
+
+def _scene_grasps(ids: list[str], X_WO: np.ndarray, cache: str, rng: np.random.Generator) -> Scene:
+    queries = [MeshQuery.from_parts(_object_data(oid)[0].parts, seed=0, spacing=0.005, max_points=2500,
+                                    transform=X) for oid, X in zip(ids, X_WO, strict=True)]
+    centres = np.array([q.surface_points.mean(0) for q in queries])
+    radii = np.array([np.linalg.norm(q.surface_points - c, axis=1).max() for q, c in zip(queries, centres,
+                                                                                        strict=True)])
+    out = {k: [] for k in ("X", "w", "o", "c", "i")}
+    reach = 0.25  # hand extent from the grasp centre, generous
+    for i, (oid, X) in enumerate(zip(ids, X_WO, strict=True)):
+        ann = _annotation(oid, cache)
+        if len(ann) > MAX_GRASPS_PER_OBJECT:
+            ann = ann.select(np.sort(rng.choice(len(ann), MAX_GRASPS_PER_OBJECT, replace=False)))
+        if len(ann) == 0:
+            continue
+        X_WG = np.einsum("ij,gjk->gik", X, ann.X.astype(np.float64))
+        keep = ~table_collision(X_WG, ann.openings)
+        near = [j for j in range(len(ids)) if j != i
+                and np.linalg.norm(centres[j] - centres[i]) < radii[i] + radii[j] + reach]
+        if near and keep.any():
+            pts = np.vstack([queries[j].surface_points for j in near])
+            pts = pts[np.linalg.norm(pts - centres[i], axis=1) < radii[i] + reach]
+            idx = np.flatnonzero(keep)
+            keep[idx] = ~hand_collision(pts, X_WG[idx], ann.openings[idx])
+        contacts = ann.contacts.astype(np.float64) @ X[:3, :3].T + X[:3, 3]
+        out["X"].append(X_WG[keep])
+        out["w"].append(ann.widths[keep])
+        out["o"].append(ann.openings[keep])
+        out["c"].append(contacts[keep])
+        out["i"].append(np.full(int(keep.sum()), i))
+    cat = (lambda key, shape: np.concatenate(out[key]) if out[key] else np.zeros(shape))
+    return Scene(ids, X_WO, cat("X", (0, 4, 4)), cat("w", (0,)), cat("o", (0,)), cat("c", (0, 2, 3)),
+                 cat("i", (0,)).astype(np.int64))
+
+
+def table_collision(X_WG: np.ndarray, openings: np.ndarray, table_z: float = 0.0, margin: float = 0.001
+                    ) -> np.ndarray:
+    """(N,) hands whose collision boxes reach below the table top."""
+    from grasping.data.annotate import _BOX_CENTRE0, _BOX_HALF, _BOX_SLOPE
+
+    signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T  # (8, 3)
+    c = _BOX_CENTRE0[None] + _BOX_SLOPE[None] * np.asarray(openings)[:, None, None]  # (N, 6, 3)
+    corners = c[:, :, None, :] + signs[None, None] * _BOX_HALF[None, :, None, :]      # (N, 6, 8, 3)
+    z = np.einsum("nk,nbck->nbc", X_WG[:, 2, :3], corners) + X_WG[:, 2, 3][:, None, None]
+    return z.reshape(len(X_WG), -1).min(axis=1) < table_z + margin
+
+
+def scene_triangles(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    """Triangles (F, 3, 3) in W of the table top and the objects, labels (F,) 0 table, k + 1 object k."""
+    h = TABLE_SIZE / 2
+    tris = [np.array([[[-h, -h, 0], [h, -h, 0], [h, h, 0]], [[-h, -h, 0], [h, h, 0], [-h, h, 0]]])]
+    labels = [np.zeros(2, dtype=np.int64)]
+    for k, (oid, X) in enumerate(zip(scene.object_ids, scene.X_WO, strict=True)):
+        t = _object_data(oid)[0].mesh.triangles
+        tris.append(t @ X[:3, :3].T + X[:3, 3])
+        labels.append(np.full(len(t), k + 1))
+    return np.concatenate(tris), np.concatenate(labels)
+
+
+def render_view(scene: Scene, X_WC: np.ndarray, rng: np.random.Generator,
+                camera: render.CameraIntrinsics = render.STATION_CAMERA, triangles=None):
+    """Points (N, 3) in C and segments (N,) of one noisy view of ``scene``."""
+    tris_W, labels = triangles if triangles is not None else scene_triangles(scene)
+    X_CW = np.linalg.inv(X_WC)
+    tris_C = tris_W @ X_CW[:3, :3].T + X_CW[:3, 3]
+    depth, label = render.rasterize(tris_C, labels, camera)
+    depth = render.noisy_depth(depth, rng, camera)
+    points, pix = render.backproject(depth, camera)
+    return points, label.reshape(-1)[pix]
+
+
+def make_scene_file(path: Path, pool: list[str], seed_key: tuple[int, ...], n_views: int, n_store: int,
+                    cache: str | Path = DEFAULT_CACHE) -> dict:
+    """Generate, render, label and write one scene file; returns a small summary."""
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(list(seed_key))
+    scene = sample_scene(pool, rng, cache)
+    tris = scene_triangles(scene)
+    centre = np.r_[rng.normal(0, 0.05, 2), 0.0]
+    views = {"points": [], "segments": [], "X_WC": [], "pos_index": [], "pos_X": [], "pos_width": []}
+    offsets = [0]
+    for _ in range(n_views):
+        X_WC = render.sample_view(rng, centre)
+        pts, seg = render_view(scene, X_WC, rng, triangles=tris)
+        sel = rng.choice(len(pts), n_store, replace=len(pts) < n_store)
+        pts, seg = pts[sel], seg[sel]
+        positive, X_CG, widths = lab.view_labels(pts, X_WC, scene.X_WG, scene.widths, scene.contacts_W)
+        idx = np.flatnonzero(positive)
+        views["points"].append(pts.astype(np.float32))
+        views["segments"].append(seg.astype(np.int16))
+        views["X_WC"].append(X_WC)
+        views["pos_index"].append(idx.astype(np.int32))
+        views["pos_X"].append(X_CG[idx, :3, :].astype(np.float32))
+        views["pos_width"].append(widths[idx].astype(np.float32))
+        offsets.append(offsets[-1] + len(idx))
+    data = {k: (np.concatenate(v) if k.startswith("pos_") else np.stack(v)) for k, v in views.items()}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + ".tmp.npz")
+    np.savez(tmp, version=SCENE_VERSION, pos_offsets=np.array(offsets, dtype=np.int64),
+             object_ids=np.array(scene.object_ids), X_WO=scene.X_WO, grasp_X_WG=scene.X_WG.astype(np.float32),
+             grasp_widths=scene.widths.astype(np.float32), grasp_openings=scene.openings.astype(np.float32),
+             grasp_contacts_W=scene.contacts_W.astype(np.float32), grasp_object=scene.grasp_object, **data)
+    tmp.replace(path)
+    return {"scene": path.name, "objects": len(scene.object_ids), "grasps": len(scene.X_WG),
+            "positive_fraction": float(offsets[-1] / (n_views * n_store)), "seconds": time.perf_counter() - t0}
+
+
+def load_scene(path: str | Path) -> dict:
+    with np.load(path) as d:
+        return {k: d[k] for k in d.files}
+
+
+def scene_from_file(data: dict) -> Scene:
+    return Scene([str(s) for s in data["object_ids"]], data["X_WO"], data["grasp_X_WG"].astype(np.float64),
+                 data["grasp_widths"].astype(np.float64), data["grasp_openings"].astype(np.float64),
+                 data["grasp_contacts_W"].astype(np.float64), data["grasp_object"])
+
+
+def _scene_task(args):
+    path, pool, seed_key, n_views, n_store, cache = args
+    return make_scene_file(Path(path), pool, seed_key, n_views, n_store, cache)
+
+
+SPLIT_SEED = {"train": 11, "heldout": 22, "test": 33}
+
+
+def dataset_pool(split: str, n_objects: int, cache: str | Path = DEFAULT_CACHE) -> list[str]:
+    """Ids of objects 0..n-1 of ``split`` that have an annotation with at least one positive."""
+    ids = [object_id(split, i) for i in range(n_objects)]
+    return [oid for oid in ids if annotation_path(oid, cache).is_file()]
+
+
+def generate_dataset(out: Path, split: str = "train", n_objects: int = 1000, n_scenes: int = 1000,
+                     n_views: int = 4, seed: int = 0, cache: str | Path = DEFAULT_CACHE, executor: str = "local",
+                     workers: int = 1, address: str | None = None, n_store: int = 20000) -> dict:
+    """Write scenes 0..n_scenes-1 of a dataset folder (existing scene files are kept: resumable)."""
+    from tqdm import tqdm
+
+    from grasping.parallel import map_tasks
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    pool = dataset_pool(split, n_objects, cache)
+    if len(pool) < n_objects:
+        raise RuntimeError(f"only {len(pool)} of objects 0..{n_objects - 1} of split {split!r} are annotated in "
+                           f"{cache}: run `python -m grasping.data.generate annotate --split {split} "
+                           f"--count {n_objects}` first (scenes depend on the whole pool)")
+    meta = {"version": SCENE_VERSION, "split": split, "n_objects": n_objects, "pool_size": len(pool),
+            "n_views": n_views, "n_store": n_store, "seed": seed, "camera": render.STATION_CAMERA.__dict__,
+            "table_size": TABLE_SIZE, "placement_half": PLACEMENT_HALF, "contact_radius": lab.CONTACT_RADIUS}
+    meta_path = out / "dataset.json"
+    if meta_path.is_file():
+        old = json.loads(meta_path.read_text())
+        for key in ("split", "n_views", "n_store", "seed"):
+            if old.get(key) != meta[key]:
+                raise ValueError(f"{out} was generated with {key}={old.get(key)!r}, not {meta[key]!r}")
+    meta["n_scenes"] = max(n_scenes, json.loads(meta_path.read_text()).get("n_scenes", 0)
+                           if meta_path.is_file() else 0)
+    meta_path.write_text(json.dumps(meta, indent=1))
+    tasks = [(str(out / f"scene_{i:06d}.npz"), pool, (seed, SPLIT_SEED.get(split, 99), i), n_views, n_store,
+              str(cache)) for i in range(n_scenes) if not (out / f"scene_{i:06d}.npz").is_file()]
+    print(f"{n_scenes - len(tasks)} of {n_scenes} scenes exist; generating {len(tasks)}", file=sys.stderr)
+    t0 = time.perf_counter()
+    with open(out / "progress.jsonl", "a") as log:
+        for _, summary in tqdm(map_tasks(_scene_task, tasks, executor, workers, address=address), total=len(tasks),
+                               desc="scenes", file=sys.stderr):
+            log.write(json.dumps({**summary, "time": time.time()}) + "\n")
+            log.flush()
+    wall = time.perf_counter() - t0
+    if tasks:
+        print(f"{len(tasks)} scenes x {n_views} views in {wall:.0f} s: {len(tasks) / wall:.3f} scenes/s "
+              f"({workers} worker(s))", file=sys.stderr)
+    return meta
+
+
+def grasp_opening(widths: np.ndarray) -> np.ndarray:
+    return gripper.opening_for_width(widths)
