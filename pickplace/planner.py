@@ -46,6 +46,7 @@ from pickplace.planning_scene import PlanningScene
 from pickplace.scenario import PlannerConfig
 
 LIMIT_TOLERANCE = 1e-6  # relative slack when validating velocity / acceleration limits
+_DEADLINE_MESSAGE = "pickplace planner: time limit reached"
 
 
 # ------------------------------------------------------------------------------------------------
@@ -225,6 +226,14 @@ def _solve_kto(scene: PlanningScene, q_start, q_goal, config: PlannerConfig, gue
     duration = _duration_estimate(scene, config, guess_waypoints)
     trajopt.SetInitialGuess(_path_guess(trajopt.basis(), guess_waypoints, duration))
 
+    # A zero cost evaluated with every function evaluation: it stops SNOPT at the deadline (Drake turns
+    # the exception into a termination request), so no single solve can overrun the time limit.
+    def deadline_check(v):
+        if deadline.expired:
+            raise TimeoutError(_DEADLINE_MESSAGE)
+        return 0.0 * v[0]
+
+    prog.AddCost(deadline_check, [trajopt.duration()])
     solver = SnoptSolver()
     bound = config.min_clearance + config.collision_margin
     context = scene.checker.MakeStandaloneModelContext()
@@ -253,10 +262,17 @@ def _solve_kto(scene: PlanningScene, q_start, q_goal, config: PlannerConfig, gue
             break
         options = SolverOptions()
         options.SetOption(solver.id(), "Major iterations limit", config.max_major_iterations)
+        options.SetOption(solver.id(), "Iterations limit", config.max_minor_iterations)
         options.SetOption(solver.id(), "Major feasibility tolerance", 1e-5)
         options.SetOption(solver.id(), "Major optimality tolerance", 1e-3)
-        result = solver.Solve(prog, None, options)
         label = f"kto round {round_} ({len(constrained_s)} distance constraints)"
+        try:
+            result = solver.Solve(prog, None, options)
+        except RuntimeError as e:
+            if _DEADLINE_MESSAGE not in str(e):
+                raise
+            attempts.append(f"{label}: stopped at the time limit")
+            break
         if not result.is_success():
             attempts.append(f"{label}: {result.get_solution_result().name}")
             if last_traj is None and round_ == 0:
@@ -409,8 +425,11 @@ def plan_joint_motion(scene: PlanningScene, q_start, q_goal, config: PlannerConf
         rng = np.random.default_rng(seed)
         mid = 0.5 * (q_start + q_goal) + rng.normal(0, 0.4, len(q_start))
         guesses.append(("kto_retry", [q_start, np.clip(mid, scene.q_lower, scene.q_upper), q_goal]))
-    for method, waypoints in guesses:
-        traj, val = _solve_kto(scene, q_start, q_goal, config, waypoints, deadline, attempts, end_relief)
+    # Time budget: the first guess may use 40 % of the limit, the second half of what is left, so that the
+    # sampling-based fallback always gets a share.
+    for (method, waypoints), share in zip(guesses, (0.4, 0.5)):
+        attempt_deadline = _Deadline(share * deadline.left)
+        traj, val = _solve_kto(scene, q_start, q_goal, config, waypoints, attempt_deadline, attempts, end_relief)
         if traj is not None:
             timings["kto"] = time.perf_counter() - t0
             timings["total"] = time.perf_counter() - t_start
@@ -595,7 +614,7 @@ def _shifted(traj, dt: float):
     if isinstance(traj, BsplineTrajectory):
         basis = traj.basis()
         return BsplineTrajectory(BsplineBasis(basis.order(), np.asarray(basis.knots()) + dt), traj.control_points())
-    out = PiecewisePolynomial(traj)
+    out = traj.Clone()
     out.shiftRight(dt)
     return out
 

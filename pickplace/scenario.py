@@ -166,6 +166,7 @@ class PlannerConfig:
     influence_distance: float = 0.03  # [m] beyond the bound: pairs farther than this are ignored
     max_refinements: int = 4  # re-solves with constraints added where the dense check failed
     max_major_iterations: int = 200  # SNOPT major iterations per solve
+    max_minor_iterations: int = 3000  # SNOPT total minor iterations per solve (bounds infeasible solves)
     velocity_scale: float = 1.0  # fraction of the URDF velocity limits used
     acceleration_scale: float = 1.0  # fraction of the URDF (drake:acceleration) limits used
     max_duration: float = 10.0  # [s] of one free-space motion
