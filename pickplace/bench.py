@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import os
 import platform
 import statistics
 import time
@@ -36,8 +37,8 @@ def machine() -> str:
                 break
     except OSError:
         pass
-    import os
-    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"
+    load = os.getloadavg()[0]
+    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()} (1-min load {load:.1f} at start)"
 
 
 def bench_build(scenario, repeats: int) -> list[float]:
