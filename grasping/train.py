@@ -1,0 +1,423 @@
+"""Train Contact-GraspNet on a pre-generated dataset folder (``grasping.data.scenes``).
+
+    python -m grasping.train --config grasping/configs/cpu_small.yaml [--out DIR] [--iterations N]
+
+The config (YAML or JSON) names the network (a preset ``paper`` / ``cpu_small`` / ``tiny`` plus field
+overrides), the datasets, the optimiser, the loss weights and the logging intervals; see
+``grasping/configs/*.yaml``. Output folder: ``checkpoint_last.pt`` (the network and its config through
+:func:`grasping.contact_graspnet.checkpoint.save_checkpoint`; metadata: step, train config, losses),
+``checkpoint_<step>.pt`` every ``keep_every`` steps, ``train_state.pt`` (optimiser, RNG states, step),
+``log.csv`` / ``log.jsonl`` (every loss term), ``config.json``. A run resumes from ``train_state.pt`` when
+it exists (``--restart`` ignores it). CPU by default; CUDA when available (``device: auto``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import csv
+import dataclasses
+import json
+import math
+import os
+import sys
+import time
+from collections import OrderedDict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from grasping.contact_graspnet.checkpoint import load_checkpoint, save_checkpoint
+from grasping.contact_graspnet.losses import GraspTargets, LossWeights, contact_graspnet_loss
+from grasping.contact_graspnet.model import ContactGraspNet, ContactGraspNetConfig, SetAbstractionConfig
+
+REPO = Path(__file__).resolve().parents[1]
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": ContactGraspNetConfig().to_dict(),
+    # Half-width MLPs, 8192 input points, 1024 contact candidates, [16, 32, 64] samples per branch.
+    "cpu_small": ContactGraspNetConfig(
+        n_points=8192,
+        set_abstraction=(
+            SetAbstractionConfig(1024, (0.02, 0.04, 0.08), (16, 32, 64),
+                                 ((16, 16, 32), (32, 32, 64), (32, 48, 64))),
+            SetAbstractionConfig(256, (0.04, 0.08, 0.16), (16, 32, 64),
+                                 ((32, 32, 64), (64, 64, 128), (64, 64, 128))),
+            SetAbstractionConfig(64, (0.08, 0.16, 0.32), (16, 32, 64),
+                                 ((32, 32, 64), (64, 64, 128), (64, 64, 128))),
+        ),
+        global_mlp=(128, 256, 512), fp_mlps=((128, 128), (128, 64), (64, 64, 64)), head_hidden=64,
+        head_dropout=0.3).to_dict(),
+    # For tests: a few thousand parameters, 1024 points.
+    "tiny": ContactGraspNetConfig(
+        n_points=1024,
+        set_abstraction=(
+            SetAbstractionConfig(256, (0.02, 0.04, 0.08), (8, 16, 16), ((16, 32), (16, 32), (32, 32))),
+            SetAbstractionConfig(64, (0.04, 0.08, 0.16), (8, 16, 16), ((32, 64), (32, 64), (32, 64))),
+            SetAbstractionConfig(16, (0.08, 0.16, 0.32), (8, 8, 16), ((64,), (64,), (64,))),
+        ),
+        global_mlp=(64, 128), fp_mlps=((64,), (64,), (64, 64)), head_hidden=32, head_dropout=0.0).to_dict(),
+}
+
+DEFAULTS: dict[str, Any] = {
+    "name": "run",
+    "seed": 0,
+    "device": "auto",
+    "threads": 0,                # 0: leave torch's default
+    "model": {"preset": "cpu_small"},
+    "data": {"train": ".cache/grasping/datasets/train", "val": None, "val_views": 16, "max_open_files": 64},
+    "optim": {"batch_size": 1, "iterations": 10000, "lr": 1e-3, "lr_final": 1e-4, "decay_start": 0.1,
+              "weight_decay": 0.0, "grad_clip": 10.0},
+    "loss": {"score": 1.0, "add_s": 10.0, "width": 1.0, "direction": 0.0, "top_k": 512},
+    "log_every": 10,
+    "val_every": 500,
+    "checkpoint_every": 200,
+    "keep_every": 2000,
+    "out": "runs/{name}",
+}
+
+
+# ----------------------------------------------------------------------------------------------
+# config
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = copy.deepcopy(base)
+    for k, v in (over or {}).items():
+        if k not in out:
+            raise ValueError(f"unknown config key {k!r} (known: {sorted(out)})")
+        out[k] = _merge(out[k], v) if isinstance(out[k], dict) and isinstance(v, dict) and k != "model" else v
+    return out
+
+
+def load_config(path: str | Path | None, overrides: dict | None = None) -> dict:
+    """The full training config: DEFAULTS updated by the file (YAML or JSON) and ``overrides``."""
+    data: dict = {}
+    if path is not None:
+        text = Path(path).read_text()
+        if str(path).endswith(".json"):
+            data = json.loads(text)
+        else:
+            import yaml
+
+            data = yaml.safe_load(text) or {}
+    cfg = _merge(DEFAULTS, data)
+    cfg = _merge(cfg, overrides or {})
+    cfg["out"] = cfg["out"].format(name=cfg["name"])
+    return cfg
+
+
+def model_config(spec: dict | str) -> ContactGraspNetConfig:
+    """``{"preset": name, **field overrides}`` (or a preset name) -> ContactGraspNetConfig."""
+    if isinstance(spec, str):
+        spec = {"preset": spec}
+    spec = dict(spec)
+    preset = spec.pop("preset", "paper")
+    if preset not in PRESETS:
+        raise ValueError(f"unknown model preset {preset!r}; expected one of {sorted(PRESETS)}")
+    base = copy.deepcopy(PRESETS[preset])
+    for k, v in spec.items():
+        if k not in base:
+            raise ValueError(f"unknown model field {k!r}")
+        base[k] = v
+    return ContactGraspNetConfig.from_dict(base)
+
+
+# ----------------------------------------------------------------------------------------------
+# data
+
+
+class SceneViews:
+    """Random access to the (scene, view) samples of a dataset folder, with a small file cache."""
+
+    def __init__(self, folder: str | Path, max_open: int = 64):
+        self.folder = Path(folder)
+        if not self.folder.is_absolute() and not self.folder.exists():
+            self.folder = REPO / self.folder
+        self.files = sorted(self.folder.glob("scene_*.npz"))
+        self.files = [f for f in self.files if ".tmp" not in f.name]
+        if not self.files:
+            raise FileNotFoundError(f"no scene files in {self.folder}: generate them with "
+                                    "python -m grasping.data.generate scenes ...")
+        meta = json.loads((self.folder / "dataset.json").read_text())
+        self.n_views = int(meta["n_views"])
+        self.max_open = max_open
+        self._cache: OrderedDict[int, dict] = OrderedDict()
+
+    def __len__(self) -> int:
+        return len(self.files) * self.n_views
+
+    def refresh(self) -> None:
+        """Pick up scene files written since (a generator running alongside)."""
+        files = sorted(f for f in self.folder.glob("scene_*.npz") if ".tmp" not in f.name)
+        if len(files) > len(self.files):
+            self.files = files
+
+    def scene(self, i: int) -> dict:
+        if i in self._cache:
+            self._cache.move_to_end(i)
+            return self._cache[i]
+        with np.load(self.files[i]) as d:
+            data = {k: d[k] for k in ("points", "segments", "X_WC", "pos_index", "pos_offsets", "pos_X",
+                                      "pos_width")}
+        self._cache[i] = data
+        if len(self._cache) > self.max_open:
+            self._cache.popitem(last=False)
+        return data
+
+    def view(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(points (N, 3), positive (N,), X (N, 4, 4) label grasps (identity at negatives), widths (N,))."""
+        s, v = divmod(index, self.n_views)
+        d = self.scene(s)
+        pts = d["points"][v]
+        n = len(pts)
+        a, b = d["pos_offsets"][v], d["pos_offsets"][v + 1]
+        idx = d["pos_index"][a:b]
+        positive = np.zeros(n, dtype=bool)
+        positive[idx] = True
+        X = np.tile(np.eye(4, dtype=np.float32), (n, 1, 1))
+        X[idx, :3, :] = d["pos_X"][a:b]
+        w = np.zeros(n, dtype=np.float32)
+        w[idx] = d["pos_width"][a:b]
+        return pts, positive, X, w
+
+
+def make_batch(views: SceneViews, indices: list[int], n_points: int, rng: np.random.Generator,
+               device: torch.device) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Input clouds (B, n, 3) centred at their mean, and per-point labels in the same centred frame."""
+    xs, ps, Xs, ws = [], [], [], []
+    for i in indices:
+        pts, positive, X, w = views.view(i)
+        sel = rng.choice(len(pts), n_points, replace=len(pts) < n_points)
+        p = pts[sel].astype(np.float32)
+        mean = p.mean(axis=0)
+        Xc = X[sel].copy()
+        Xc[:, :3, 3] -= mean
+        xs.append(p - mean)
+        ps.append(positive[sel])
+        Xs.append(Xc)
+        ws.append(w[sel])
+    to = (lambda a: torch.from_numpy(np.stack(a)).to(device))
+    return to(xs), to(ps), to(Xs), to(ws)
+
+
+# ----------------------------------------------------------------------------------------------
+# training
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def learning_rate(cfg: dict, step: int) -> float:
+    """Constant for the first ``decay_start`` fraction, then exponential decay to ``lr_final``."""
+    o = cfg["optim"]
+    start = o["decay_start"] * o["iterations"]
+    if step <= start:
+        return o["lr"]
+    frac = min(1.0, (step - start) / max(1.0, o["iterations"] - start))
+    return o["lr"] * (o["lr_final"] / o["lr"]) ** frac
+
+
+def loss_weights(cfg: dict) -> LossWeights:
+    return LossWeights(**cfg["loss"])
+
+
+def _atomic_torch_save(obj: Any, path: Path) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def evaluate_loss(model: ContactGraspNet, views: SceneViews, indices: list[int], cfg: dict,
+                  device: torch.device, seed: int = 12345) -> dict[str, float]:
+    """Mean loss terms over fixed views, eval mode, no gradients."""
+    was_training = model.training
+    model.eval()
+    rng = np.random.default_rng(seed)
+    sums: dict[str, float] = {}
+    with torch.no_grad():
+        for i in indices:
+            x, pos, X, w = make_batch(views, [i], model.config.n_points, rng, device)
+            out = model(x)
+            terms = contact_graspnet_loss(out, GraspTargets.at_points(pos, X, w, out.indices), loss_weights(cfg))
+            for k, v in terms.items():
+                sums[k] = sums.get(k, 0.0) + float(v)
+    model.train(was_training)
+    return {k: v / max(1, len(indices)) for k, v in sums.items()}
+
+
+def train(cfg: dict, restart: bool = False, progress: bool = True, max_steps: int | None = None) -> dict:
+    """Run (or resume) the training described by ``cfg``; returns a summary dict."""
+    out = Path(cfg["out"])
+    if not out.is_absolute():
+        out = REPO / out
+    out.mkdir(parents=True, exist_ok=True)
+    device = resolve_device(cfg["device"])
+    if cfg["threads"]:
+        torch.set_num_threads(int(cfg["threads"]))
+    net_cfg = model_config(cfg["model"])
+    torch.manual_seed(cfg["seed"])
+    rng = np.random.default_rng(cfg["seed"])
+    model = ContactGraspNet(net_cfg).to(device)
+    optimiser = torch.optim.Adam(model.parameters(), lr=cfg["optim"]["lr"], weight_decay=cfg["optim"]["weight_decay"])
+    step = 0
+    state_path, last_path = out / "train_state.pt", out / "checkpoint_last.pt"
+    if state_path.is_file() and last_path.is_file() and not restart:
+        state = torch.load(state_path, map_location=device, weights_only=False)
+        loaded = load_checkpoint(ContactGraspNet, last_path, map_location=device)
+        if loaded.config != net_cfg:
+            raise ValueError(f"{last_path} holds a different network config than {cfg['name']}; use --restart")
+        if state["step"] != loaded_step(last_path):
+            raise ValueError(f"{state_path} (step {state['step']}) does not match {last_path}")
+        model.load_state_dict(loaded.state_dict())
+        optimiser.load_state_dict(state["optimiser"])
+        rng.bit_generator.state = state["numpy_rng"]
+        torch.set_rng_state(state["torch_rng"])
+        step = int(state["step"])
+        print(f"resuming {out} at step {step}", file=sys.stderr)
+    (out / "config.json").write_text(json.dumps({**cfg, "model_config": net_cfg.to_dict()}, indent=1))
+    model.train()
+
+    views = SceneViews(cfg["data"]["train"], cfg["data"]["max_open_files"])
+    val_views, val_idx = None, []
+    if cfg["data"].get("val"):
+        val_views = SceneViews(cfg["data"]["val"], cfg["data"]["max_open_files"])
+        vr = np.random.default_rng(777)
+        val_idx = sorted(vr.choice(len(val_views), min(cfg["data"]["val_views"], len(val_views)), replace=False))
+    weights = loss_weights(cfg)
+    total = cfg["optim"]["iterations"] if max_steps is None else min(cfg["optim"]["iterations"], step + max_steps)
+    bs = cfg["optim"]["batch_size"]
+
+    csv_path = out / "log.csv"
+    fields = ["step", "time", "wall_s", "lr", "total", "score", "add_s", "width", "direction", "positives",
+              "it_per_s", "val_total", "val_score", "val_add_s", "val_width"]
+    new_csv = not csv_path.is_file()
+    csv_file = open(csv_path, "a", newline="")
+    writer = csv.DictWriter(csv_file, fieldnames=fields, extrasaction="ignore")
+    if new_csv:
+        writer.writeheader()
+    jsonl = open(out / "log.jsonl", "a")
+
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, initial=step, desc=cfg["name"], file=sys.stderr, disable=not progress,
+               dynamic_ncols=True)
+    running: dict[str, float] = {}
+    n_running = 0
+    t_start = time.perf_counter()
+    t_window, steps_window = time.perf_counter(), 0
+    last_terms: dict[str, float] = {}
+    try:
+        while step < total:
+            if step % 500 == 0:
+                views.refresh()
+            lr = learning_rate(cfg, step)
+            for g in optimiser.param_groups:
+                g["lr"] = lr
+            idx = [int(i) for i in rng.integers(0, len(views), bs)]
+            x, pos, X, w = make_batch(views, idx, net_cfg.n_points, rng, device)
+            out_net = model(x)
+            terms = contact_graspnet_loss(out_net, GraspTargets.at_points(pos, X, w, out_net.indices), weights)
+            optimiser.zero_grad(set_to_none=True)
+            terms["total"].backward()
+            if cfg["optim"]["grad_clip"]:
+                torch.nn.utils.clip_grad_norm_(model.parameters(), cfg["optim"]["grad_clip"])
+            optimiser.step()
+            step += 1
+            steps_window += 1
+            bar.update(1)
+            n_pos = float(GraspTargets.at_points(pos, X, w, out_net.indices).positive.float().sum()) / bs
+            for k, v in terms.items():
+                running[k] = running.get(k, 0.0) + float(v.detach())
+            running["positives"] = running.get("positives", 0.0) + n_pos
+            n_running += 1
+            row = None
+            if step % cfg["log_every"] == 0 or step == total:
+                now = time.perf_counter()
+                row = {k: v / n_running for k, v in running.items()}
+                row.update(step=step, time=time.time(), wall_s=now - t_start, lr=lr,
+                           it_per_s=steps_window / max(1e-9, now - t_window))
+                t_window, steps_window = now, 0
+                running, n_running = {}, 0
+                last_terms = row
+                bar.set_postfix(loss=f"{row['total']:.3f}", adds=f"{row['add_s']:.4f}", it_s=f"{row['it_per_s']:.2f}")
+            if val_views is not None and (step % cfg["val_every"] == 0 or step == total):
+                val = evaluate_loss(model, val_views, val_idx, cfg, device)
+                row = row or {"step": step, "time": time.time(), "wall_s": time.perf_counter() - t_start, "lr": lr}
+                row.update({f"val_{k}": v for k, v in val.items()})
+            if row is not None:
+                writer.writerow(row)
+                csv_file.flush()
+                jsonl.write(json.dumps(row) + "\n")
+                jsonl.flush()
+            if step % cfg["checkpoint_every"] == 0 or step == total:
+                _checkpoint(model, optimiser, rng, step, cfg, last_terms, out)
+                if cfg["keep_every"] and step % cfg["keep_every"] == 0:
+                    save_checkpoint(model, out / f"checkpoint_{step:07d}.pt", _metadata(step, cfg, last_terms))
+    except KeyboardInterrupt:
+        print(f"interrupted at step {step}; checkpointing", file=sys.stderr)
+        _checkpoint(model, optimiser, rng, step, cfg, last_terms, out)
+        raise
+    finally:
+        bar.close()
+        csv_file.close()
+        jsonl.close()
+    return {"step": step, "out": str(out), "last": last_terms}
+
+
+def _metadata(step: int, cfg: dict, terms: dict) -> dict:
+    return {"step": step, "train_config": json.loads(json.dumps(cfg)),
+            "losses": {k: float(v) for k, v in terms.items() if isinstance(v, (int, float))}}
+
+
+def _checkpoint(model, optimiser, rng, step, cfg, terms, out: Path) -> None:
+    tmp = out / "checkpoint_last.pt.tmp"
+    save_checkpoint(model, tmp, _metadata(step, cfg, terms))
+    os.replace(tmp, out / "checkpoint_last.pt")
+    _atomic_torch_save({"step": step, "optimiser": optimiser.state_dict(), "numpy_rng": rng.bit_generator.state,
+                        "torch_rng": torch.get_rng_state()}, out / "train_state.pt")
+
+
+def loaded_step(path: Path) -> int:
+    from grasping.contact_graspnet.checkpoint import read_checkpoint
+
+    return int(read_checkpoint(path)["metadata"].get("step", -1))
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m grasping.train", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--config", required=True, help="YAML or JSON training config (grasping/configs/)")
+    p.add_argument("--out", help="output folder (overrides the config)")
+    p.add_argument("--iterations", type=int, help="total iterations (overrides the config)")
+    p.add_argument("--max-steps", type=int, help="stop after this many steps in this invocation")
+    p.add_argument("--device", help="cpu, cuda, auto (overrides the config)")
+    p.add_argument("--train-data", help="training dataset folder (overrides data.train)")
+    p.add_argument("--val-data", help="validation dataset folder (overrides data.val; 'none' disables)")
+    p.add_argument("--restart", action="store_true", help="ignore an existing train_state.pt")
+    p.add_argument("--no-progress", action="store_true")
+    a = p.parse_args(argv)
+    over: dict[str, Any] = {}
+    if a.out:
+        over["out"] = a.out
+    if a.device:
+        over["device"] = a.device
+    cfg = load_config(a.config, over)
+    if a.iterations:
+        cfg["optim"]["iterations"] = a.iterations
+    if a.train_data:
+        cfg["data"]["train"] = a.train_data
+    if a.val_data:
+        cfg["data"]["val"] = None if a.val_data == "none" else a.val_data
+    summary = train(cfg, restart=a.restart, progress=not a.no_progress, max_steps=a.max_steps)
+    print(json.dumps(summary, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
