@@ -13,6 +13,7 @@ cache-sized blocks with max-pooling per block. The training path evaluates the s
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -172,13 +173,16 @@ class GroupedMLP(PointMLP):
     def __init__(self, c_feat: int, widths: tuple[int, ...]):
         super().__init__(3 + c_feat, widths)
 
-    def forward(self, xyz: Tensor, feats: Tensor | None, centroids: Tensor, idx: Tensor, fused: bool,
-                chunk_rows: int) -> Tensor:
-        """xyz (B, N, 3), feats (B, N, C) or None, centroids (B, M, 3), idx (B, M, K) -> (B, M, C_out)."""
+    def forward(self, xyz: Tensor, feats: Tensor | None, centroids: Tensor, idx: Tensor,
+                blocks: Blocks | None = None) -> Tensor:
+        """xyz (B, N, 3), feats (B, N, C) or None, centroids (B, M, 3), idx (B, M, K) -> (B, M, C_out).
+
+        ``blocks`` selects the fused inference path (folded batch norm, eval statistics, no autograd).
+        """
         b, m, k = idx.shape
         flat = ops.flat_index(idx, xyz.shape[1]).reshape(b * m, k)
-        if fused:
-            return self._fused(xyz, feats, centroids, flat, chunk_rows).view(b, m, -1)
+        if blocks is not None:
+            return self._fused(xyz, feats, centroids, flat, blocks).view(b, m, -1)
         w = self.linears[0].weight
         per_point = xyz.reshape(-1, 3) @ w[:, :3].T
         if feats is not None:
@@ -189,8 +193,7 @@ class GroupedMLP(PointMLP):
             x = torch.relu(norm(linear(x)))
         return x.view(b, m, k, -1).amax(2)
 
-    def _fused(self, xyz: Tensor, feats: Tensor | None, centroids: Tensor, flat: Tensor,
-               chunk_rows: int) -> Tensor:
+    def _fused(self, xyz: Tensor, feats: Tensor | None, centroids: Tensor, flat: Tensor, blocks: Blocks) -> Tensor:
         layers = self.folded()
         (w0, b0), (w_last, b_last) = layers[0], layers[-1]
         per_point = xyz.reshape(-1, 3) @ w0[:, :3].T
@@ -203,8 +206,9 @@ class GroupedMLP(PointMLP):
         last_t = w_last.T.contiguous()
         n_groups, k = flat.shape
         out = torch.empty(n_groups, w_last.shape[0], dtype=xyz.dtype, device=xyz.device)
-        step = max(1, chunk_rows // k)
-        for s in range(0, n_groups, step):
+        step = max(1, blocks.rows // k)
+
+        def block(s: int) -> None:
             e = min(s + step, n_groups)
             x = per_point.index_select(0, flat[s:e].reshape(-1)).view(e - s, k, -1)
             x.sub_(per_centroid[s:e, None])
@@ -214,7 +218,22 @@ class GroupedMLP(PointMLP):
                     x = torch.addmm(bias, x, w_t).relu_()
                 x = (x @ last_t).view(e - s, k, -1)
             torch.amax(x, dim=1, out=out[s:e])
+
+        blocks.run(block, range(0, n_groups, step))
         return out.add_(b_last).relu_()
+
+
+@dataclass(frozen=True)
+class Blocks:
+    """How the fused inference path splits grouped rows: about ``rows`` rows per block, spread over
+    ``workers`` threads (see :func:`ops.parallel_map`)."""
+
+    rows: int
+    workers: int = 1
+
+    def run(self, block: Callable[[int], None], starts: range) -> None:
+        """Call ``block(start)`` for every start; the blocks write disjoint outputs."""
+        ops.parallel_map(block, starts, self.workers)
 
 
 class Head(nn.Module):
@@ -288,11 +307,11 @@ class ContactGraspNet(nn.Module):
 
     def group(self, geometry: Geometry) -> Geometry:
         """Ball queries of every level and the three-NN interpolation weights of feature propagation."""
-        with torch.no_grad():
+        with torch.no_grad(), ops.cpu_workers() as workers:
             xyz = geometry.xyz
-            geometry.groups = [ops.ball_query(xyz[i], xyz[i + 1], level.radii, level.n_samples)
+            geometry.groups = [ops.ball_query(xyz[i], xyz[i + 1], level.radii, level.n_samples, workers)
                                for i, level in enumerate(self.config.set_abstraction)]
-            geometry.interpolation = [ops.three_nn(xyz[i], xyz[i + 1]) for i in range(1, len(xyz) - 1)]
+            geometry.interpolation = [ops.three_nn(xyz[i], xyz[i + 1], workers) for i in range(1, len(xyz) - 1)]
             last = xyz[-1]
             zeros = torch.zeros(last.shape[0], last.shape[1], 1, dtype=torch.long, device=last.device)
             geometry.interpolation.append((zeros, torch.ones(zeros.shape, dtype=last.dtype, device=last.device)))
@@ -301,23 +320,32 @@ class ContactGraspNet(nn.Module):
     def encode(self, geometry: Geometry, fused: bool | None = None) -> Tensor:
         """Set abstraction, global feature and feature propagation -> (B, M_1, C) features of level 1.
 
-        ``fused`` (default: eval mode without autograd) selects the folded, blocked inference path.
+        ``fused`` (default: eval mode without autograd) selects the folded, blocked inference path. On the
+        CPU it runs torch single-threaded and spreads the blocks over ``torch.get_num_threads()`` worker
+        threads: an OpenMP team per small op stalls at every op whenever another process takes a core.
         """
         if fused is None:
             fused = not self.training and not torch.is_grad_enabled()
-        chunk_rows = 4096 if geometry.xyz[0].device.type == "cpu" else 1 << 22
+        if not fused:
+            return self._encode(geometry, None)
+        if geometry.xyz[0].device.type != "cpu":
+            return self._encode(geometry, Blocks(rows=1 << 22))
+        with ops.cpu_workers() as workers:
+            return self._encode(geometry, Blocks(rows=4096, workers=workers))
+
+    def _encode(self, geometry: Geometry, blocks: Blocks | None) -> Tensor:
         xyz = geometry.xyz
         feats: Tensor | None = None
         level_feats = []
         for i, branches in enumerate(self.set_abstraction):
-            feats = torch.cat([mlp(xyz[i], feats, xyz[i + 1], idx, fused, chunk_rows)
+            feats = torch.cat([mlp(xyz[i], feats, xyz[i + 1], idx, blocks)
                                for mlp, idx in zip(branches, geometry.groups[i], strict=True)], dim=-1)
             level_feats.append(feats)
         last = xyz[-1]
         b, m, _ = last.shape
         everything = torch.arange(m, device=last.device).expand(b, 1, m)
         coarse = self.global_abstraction(last, feats, torch.zeros(b, 1, 3, dtype=last.dtype, device=last.device),
-                                         everything, fused, chunk_rows)
+                                         everything, blocks)
         for fp, fine, (idx, weight) in zip(self.feature_propagation, reversed(level_feats),
                                            reversed(geometry.interpolation), strict=True):
             x = torch.cat([fine, ops.interpolate(coarse, idx, weight)], dim=-1)
@@ -328,6 +356,12 @@ class ContactGraspNet(nn.Module):
         """Apply the four heads to level-1 features (B, M, C)."""
         b, m, c = features.shape
         rows = features.reshape(b * m, c)
+        if not self.training and not torch.is_grad_enabled() and features.device.type == "cpu":
+            with ops.cpu_workers():          # small ops: one thread beats a stalling OpenMP team
+                return self._heads(geometry, rows, b, m)
+        return self._heads(geometry, rows, b, m)
+
+    def _heads(self, geometry: Geometry, rows: Tensor, b: int, m: int) -> ContactGraspNetOutput:
         return ContactGraspNetOutput(
             points=geometry.xyz[1], indices=geometry.centroid_index[0],
             score_logits=self.score_head(rows).view(b, m),

@@ -7,7 +7,11 @@ implementations, which also run on the CPU and are tested against brute force th
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import threading
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
+from typing import Any
 
 import fpsample
 import numpy as np
@@ -18,6 +22,51 @@ Tensor = torch.Tensor
 
 _TORCH_CHUNK_ELEMENTS = 1 << 24
 """Largest query x point distance block the torch nearest-neighbour search builds at once."""
+_KNN_BLOCK = 256
+"""Queries per task of the CPU nearest-neighbour search."""
+
+_POOL: ThreadPoolExecutor | None = None
+_POOL_LOCK = threading.Lock()
+
+
+@contextmanager
+def cpu_workers() -> Iterator[int]:
+    """Run torch single-threaded in this thread for the block; yields the previous thread count, the
+    number of worker threads :func:`parallel_map` should use instead.
+
+    Many small ops with an OpenMP team each synchronise the team at every op, which stalls whenever
+    another process takes a core; independent tasks on single-threaded workers do not.
+    """
+    threads = torch.get_num_threads()
+    if threads == 1:
+        yield 1
+        return
+    torch.set_num_threads(1)
+    try:
+        yield threads
+    finally:
+        torch.set_num_threads(threads)
+
+
+def parallel_map(fn: Callable[[Any], Any], items: Sequence[Any], workers: int) -> list[Any]:
+    """``[fn(x) for x in items]`` on ``workers`` single-threaded worker threads (inline for 1 worker).
+
+    torch ops and scipy's KD-tree release the GIL; the caller's grad and inference modes carry over.
+    """
+    global _POOL
+    if workers <= 1 or len(items) <= 1:
+        return [fn(x) for x in items]
+    inference, grad = torch.is_inference_mode_enabled(), torch.is_grad_enabled()
+
+    def run(x: Any) -> Any:
+        with torch.inference_mode(inference), torch.set_grad_enabled(grad and not inference):
+            return fn(x)
+
+    with _POOL_LOCK:
+        if _POOL is None or _POOL._max_workers != workers:
+            _POOL = ThreadPoolExecutor(workers, thread_name_prefix="grasping-ops",
+                                       initializer=torch.set_num_threads, initargs=(1,))
+        return list(_POOL.map(run, items))
 
 
 def farthest_point_sample(points: Tensor, n_samples: int) -> Tensor:
@@ -57,11 +106,12 @@ def fps_torch(points: Tensor, n_samples: int) -> Tensor:
     return idx
 
 
-def knn(points: Tensor, queries: Tensor, k: int, max_distance: float) -> tuple[Tensor, Tensor]:
+def knn(points: Tensor, queries: Tensor, k: int, max_distance: float, workers: int = 1
+        ) -> tuple[Tensor, Tensor]:
     """The k nearest points of ``points`` (B, N, 3) to each of ``queries`` (B, M, 3) closer than max_distance.
 
     Returns (dist, idx), both (B, M, k), sorted by increasing distance; missing neighbours have
-    dist = inf and idx = -1.
+    dist = inf and idx = -1. ``workers``: CPU threads for the search (see :func:`parallel_map`).
     """
     _check_points(points, "points")
     _check_points(queries, "queries")
@@ -70,16 +120,20 @@ def knn(points: Tensor, queries: Tensor, k: int, max_distance: float) -> tuple[T
     if k < 1:
         raise ValueError(f"k must be >= 1, got {k}")
     if points.device.type == "cpu":
-        return knn_cpu(points, queries, k, max_distance)
+        return knn_cpu(points, queries, k, max_distance, workers)
     return knn_torch(points, queries, k, max_distance)
 
 
-def knn_cpu(points: Tensor, queries: Tensor, k: int, max_distance: float) -> tuple[Tensor, Tensor]:
-    """:func:`knn` with one ``scipy.spatial.cKDTree`` per cloud, using all cores."""
+def knn_cpu(points: Tensor, queries: Tensor, k: int, max_distance: float, workers: int = 1
+            ) -> tuple[Tensor, Tensor]:
+    """:func:`knn` with one ``scipy.spatial.cKDTree`` per cloud, queried in blocks on ``workers`` threads."""
     dists, idxs = [], []
     for p, q in zip(points.detach().numpy(), queries.detach().numpy(), strict=True):
-        d, i = cKDTree(p).query(q, k=k, distance_upper_bound=max_distance, workers=-1)
-        d, i = d.reshape(len(q), k), i.reshape(len(q), k)
+        tree = cKDTree(p)
+        blocks = [q[s:s + _KNN_BLOCK] for s in range(0, len(q), _KNN_BLOCK)]
+        found = parallel_map(lambda b: tree.query(b, k=k, distance_upper_bound=max_distance), blocks, workers)
+        d = np.concatenate([f[0].reshape(-1, k) for f in found] or [np.zeros((0, k))])
+        i = np.concatenate([f[1].reshape(-1, k) for f in found] or [np.zeros((0, k), np.int64)])
         missing = ~(d < max_distance)
         d[missing], i[missing] = np.inf, -1
         dists.append(torch.from_numpy(d.astype(np.float32)))
@@ -105,7 +159,8 @@ def knn_torch(points: Tensor, queries: Tensor, k: int, max_distance: float) -> t
     return dist, idx
 
 
-def ball_query(points: Tensor, queries: Tensor, radii: Sequence[float], n_samples: Sequence[int]) -> list[Tensor]:
+def ball_query(points: Tensor, queries: Tensor, radii: Sequence[float], n_samples: Sequence[int],
+               workers: int = 1) -> list[Tensor]:
     """Neighbour indices (B, M, K_j) for each radius r_j with K_j samples, from one nearest-neighbour search.
 
     Each group holds the K_j nearest points strictly within r_j; empty slots repeat the group's first
@@ -114,7 +169,7 @@ def ball_query(points: Tensor, queries: Tensor, radii: Sequence[float], n_sample
     """
     if len(radii) != len(n_samples) or not radii:
         raise ValueError(f"need one sample count per radius, got radii {radii} and samples {n_samples}")
-    dist, idx = knn(points, queries, max(n_samples), max(radii))
+    dist, idx = knn(points, queries, max(n_samples), max(radii), workers)
     isolated = idx[..., 0] < 0
     if isolated.any():
         _, nearest = knn(points, queries, 1, float("inf"))
@@ -140,13 +195,13 @@ def gather(values: Tensor, idx: Tensor) -> Tensor:
     return values.reshape(b * n, c).index_select(0, flat).view(*idx.shape, c)
 
 
-def three_nn(fine: Tensor, coarse: Tensor) -> tuple[Tensor, Tensor]:
+def three_nn(fine: Tensor, coarse: Tensor, workers: int = 1) -> tuple[Tensor, Tensor]:
     """Interpolation weights of each fine point (B, n, 3) from its three nearest coarse points (B, m, 3).
 
     Returns (idx, weight), both (B, n, min(3, m)); weights are inverse squared distances summing to 1.
     """
     k = min(3, coarse.shape[1])
-    dist, idx = knn(coarse, fine, k, float("inf"))
+    dist, idx = knn(coarse, fine, k, float("inf"), workers)
     inv = 1.0 / dist.square().clamp_min(1e-10)
     return idx, inv / inv.sum(-1, keepdim=True)
 

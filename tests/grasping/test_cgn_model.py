@@ -3,7 +3,7 @@ import dataclasses
 import pytest
 import torch
 
-from grasping.contact_graspnet.model import (ContactGraspNet, ContactGraspNetConfig, GroupedMLP,
+from grasping.contact_graspnet.model import (Blocks, ContactGraspNet, ContactGraspNetConfig, GroupedMLP,
                                              SetAbstractionConfig)
 
 
@@ -50,10 +50,19 @@ def test_fused_inference_equals_the_training_path_in_eval_mode(small_config, ran
     net.eval()
     pts = torch.rand(2, 1024, 3) * 0.3
     geometry = net.group(net.sample(pts))
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)           # the fused path then runs its blocks on two worker threads
+    try:
+        with torch.inference_mode():
+            fused = net.encode(geometry)
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(threads)
     with torch.no_grad():
-        fused = net.encode(geometry)
+        inline = net.encode(geometry)
         reference = net.encode(geometry, fused=False)
     torch.testing.assert_close(fused, reference, rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(inline, fused, rtol=0, atol=0)
     assert fused.abs().max() > 0.01
 
 
@@ -65,9 +74,9 @@ def test_grouped_mlp_single_layer_fused_path(randomise_batch_norm):
     idx = torch.randint(0, 30, (1, 5, 6))
     centroids = xyz[:, :5]
     with torch.no_grad():
-        a = mlp(xyz, feats, centroids, idx, True, 7)
-        b = mlp(xyz, feats, centroids, idx, False, 7)
-    torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+        reference = mlp(xyz, feats, centroids, idx)
+        for blocks in (Blocks(rows=7), Blocks(rows=7, workers=2), Blocks(rows=1000)):
+            torch.testing.assert_close(mlp(xyz, feats, centroids, idx, blocks), reference, rtol=1e-5, atol=1e-6)
 
 
 def test_batched_forward_treats_clouds_independently(small_config, randomise_batch_norm):

@@ -58,7 +58,7 @@ def _brute_ball(p, q, r, k):
 @pytest.mark.parametrize("device_impl", ["cpu", "torch"])
 def test_ball_query_matches_brute_force(device_impl, monkeypatch):
     if device_impl == "torch":
-        monkeypatch.setattr(ops, "knn_cpu", ops.knn_torch)
+        monkeypatch.setattr(ops, "knn_cpu", lambda p, q, k, r, workers: ops.knn_torch(p, q, k, r))
     pts = _cloud(n=500)
     queries = torch.cat([ops.gather(pts, torch.arange(0, 500, 25).expand(2, -1)),
                          torch.full((2, 1, 3), 5.0)], dim=1)   # last query far from every point
@@ -91,7 +91,7 @@ def test_gather_and_flat_index():
 @pytest.mark.parametrize("use_torch", [False, True])
 def test_three_nn_interpolation_matches_brute_force(use_torch, monkeypatch):
     if use_torch:
-        monkeypatch.setattr(ops, "knn_cpu", ops.knn_torch)
+        monkeypatch.setattr(ops, "knn_cpu", lambda p, q, k, r, workers: ops.knn_torch(p, q, k, r))
     fine, coarse = _cloud(n=100, seed=1), _cloud(n=20, seed=2)
     feats = torch.randn(2, 20, 5, generator=torch.Generator().manual_seed(3))
     idx, weight = ops.three_nn(fine, coarse)
@@ -115,3 +115,18 @@ def test_bad_shapes_are_value_errors():
         ops.knn(torch.zeros(2, 10, 3), torch.zeros(1, 2, 3), 2, 1.0)
     with pytest.raises(ValueError, match="one sample count per radius"):
         ops.ball_query(torch.zeros(1, 10, 3), torch.zeros(1, 2, 3), (0.1,), (2, 3))
+
+
+def test_knn_on_worker_threads_equals_inline():
+    pts, queries = _cloud(b=1, n=3000), _cloud(b=1, n=700, seed=5)
+    d1, i1 = ops.knn(pts, queries, 16, 0.05)
+    d2, i2 = ops.knn(pts, queries, 16, 0.05, workers=2)
+    assert torch.equal(i1, i2) and torch.equal(d1, d2)
+
+
+def test_parallel_map_keeps_order_and_modes():
+    with torch.inference_mode():
+        out = ops.parallel_map(lambda x: (x, torch.is_inference_mode_enabled()), list(range(20)), 2)
+    assert out == [(x, True) for x in range(20)]
+    with ops.cpu_workers() as workers:
+        assert torch.get_num_threads() == 1 and workers >= 1

@@ -1,0 +1,161 @@
+"""Per-stage timing of Contact-GraspNet inference at the paper configuration.
+
+    python -m grasping.bench [--runs 10] [--warmup 2] [--threads N] [--no-write]
+
+Times sampling, grouping, MLPs, heads and selection of a full-scene forward (20000 points, 2048
+contacts, batch 1, eval mode, inference mode, random weights) on a synthetic 20000-point table-top
+cloud seen from ~1 m (camera frame), on the CPU and on CUDA when present; reports the median (and
+minimum) of ``--runs`` runs after ``--warmup`` runs, and writes them into the ``## Grasp generation``
+section of BENCHMARKS.md at the repository root.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+import re
+import subprocess
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from grasping.contact_graspnet import representation as rep
+from grasping.contact_graspnet.inference import ContactGraspNetGenerator
+from grasping.contact_graspnet.model import ContactGraspNet
+from grasping.synthetic import table_top_cloud
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "BENCHMARKS.md"
+SECTION = "## Grasp generation"
+STAGES = ("sampling", "grouping", "MLPs", "heads", "selection")
+STAGE_LABELS = {
+    "sampling": "sampling: farthest points 20000 -> 2048 -> 512 -> 128",
+    "grouping": "grouping: ball queries of 3 levels + three-NN weights",
+    "MLPs": "MLPs: set abstraction (incl. gathers) + feature propagation",
+    "heads": "heads + 6-DoF grasps (Gram-Schmidt, widths)",
+    "selection": "selection: score > 0.23, farthest-point sampling to 150",
+    "forward": "**network forward (sampling .. heads)**",
+    "predict": "predict() end to end (resampling, centring, forward, selection)",
+}
+
+
+def time_stages(generator: ContactGraspNetGenerator, points_C: np.ndarray, runs: int, warmup: int
+                ) -> dict[str, list[float]]:
+    """Seconds per run of each stage (and of the forward and of predict()) on the generator's device."""
+    model, device = generator.model.eval(), generator.device
+    sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
+    chosen = np.random.default_rng(0).choice(len(points_C), model.config.n_points, replace=False)
+    sample = points_C[chosen]
+    x = torch.from_numpy((sample - sample.mean(axis=0)).astype(np.float32))[None].to(device)
+    times: dict[str, list[float]] = {k: [] for k in (*STAGES, "forward", "predict")}
+
+    def clock(fn: Callable[[], object]) -> tuple[object, float]:
+        sync()
+        start = time.perf_counter()
+        value = fn()
+        sync()
+        return value, time.perf_counter() - start
+
+    with torch.inference_mode():
+        for run in range(warmup + runs):
+            geometry, t_sample = clock(lambda: model.sample(x))
+            geometry, t_group = clock(lambda: model.group(geometry))
+            features, t_mlp = clock(lambda: model.encode(geometry))
+
+            def heads():
+                out = model.predict_heads(geometry, features)
+                X, widths = rep.predicted_grasps(out.points, out.z1, out.z2, out.width_logits)
+                return out, X, widths, torch.sigmoid(out.score_logits)
+
+            (out, X, widths, scores), t_heads = clock(heads)
+            grasps, idx = generator.run_network(sample, seed=0)
+            _, t_select = clock(lambda: generator.select(grasps, np.full(len(idx), -1), None, "C"))
+            _, t_predict = clock(lambda: generator.predict(points_C, seed=0))
+            if run >= warmup:
+                for key, value in zip((*STAGES, "forward", "predict"),
+                                      (t_sample, t_group, t_mlp, t_heads, t_select,
+                                       t_sample + t_group + t_mlp + t_heads, t_predict)):
+                    times[key].append(value)
+    return times
+
+
+def machine_description() -> str:
+    """CPU model, core count, torch version and thread count (and GPU name when present)."""
+    try:
+        lscpu = subprocess.run(["lscpu"], capture_output=True, text=True, check=False).stdout
+        model = re.search(r"Model name:\s*(.+)", lscpu).group(1).strip()
+    except (OSError, AttributeError):
+        model = platform.processor() or "unknown CPU"
+    text = f"{model}, {os.cpu_count()} cores, torch {torch.__version__}, {torch.get_num_threads()} threads"
+    if torch.cuda.is_available():
+        text += f"; GPU {torch.cuda.get_device_name(0)}"
+    return text
+
+
+def format_section(results: dict[str, dict[str, list[float]]], command: str, runs: int, warmup: int,
+                   load: tuple[float, float]) -> str:
+    """The markdown of the ``## Grasp generation`` section for per-device stage times."""
+    date = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    devices = list(results)
+    lines = [
+        SECTION, "",
+        f"Command: `{command}` ({date}). Machine: {machine_description()}.",
+        f"Load average (1 min) at start / end: {load[0]:.2f} / {load[1]:.2f} (other processes share the cores).",
+        "",
+        "Contact-GraspNet, paper configuration: 20000 input points, 2048 contacts, batch 1, eval mode under",
+        "`torch.inference_mode()`, random weights, on a synthetic 20000-point table-top cloud seen from ~1 m",
+        f"(`grasping.synthetic.table_top_cloud`). Milliseconds: median (min) of {runs} runs after {warmup} "
+        "warm-up runs.",
+        "",
+        "| stage | " + " | ".join(devices) + " |",
+        "|---|" + "---|" * len(devices),
+    ]
+    for key in (*STAGES, "forward", "predict"):
+        cells = [f"{1000 * np.median(results[d][key]):.1f} ({1000 * np.min(results[d][key]):.1f})" for d in devices]
+        lines.append(f"| {STAGE_LABELS[key]} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_section(path: Path, section: str) -> None:
+    """Replace (or append) the ``## Grasp generation`` section of ``path``, creating it with ``# Benchmarks``."""
+    text = path.read_text() if path.exists() else "# Benchmarks\n"
+    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.S | re.M)
+    if pattern.search(text):
+        text = pattern.sub(lambda _: section + "\n", text, count=1).rstrip("\n") + "\n"
+    else:
+        text = text.rstrip("\n") + "\n\n" + section
+    path.write_text(text)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m grasping.bench", description=__doc__.split("\n")[0])
+    parser.add_argument("--runs", type=int, default=10)
+    parser.add_argument("--warmup", type=int, default=2)
+    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+    parser.add_argument("--no-write", action="store_true", help="print only; leave BENCHMARKS.md alone")
+    args = parser.parse_args(argv)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    points_C = table_top_cloud(n_points=20000, seed=0).points_C
+    devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+    load_start = os.getloadavg()[0]
+    results = {}
+    for device in devices:
+        generator = ContactGraspNetGenerator(ContactGraspNet(), device=device)
+        results[device] = time_stages(generator, points_C, args.runs, args.warmup)
+    command = "python -m grasping.bench" + (f" --threads {args.threads}" if args.threads else "") + \
+        (f" --runs {args.runs}" if args.runs != 10 else "")
+    section = format_section(results, command, args.runs, args.warmup, (load_start, os.getloadavg()[0]))
+    print(section)
+    if not args.no_write:
+        write_section(BENCHMARKS, section)
+        print(f"written to {BENCHMARKS}")
+
+
+if __name__ == "__main__":
+    main()
