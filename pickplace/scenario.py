@@ -149,6 +149,7 @@ class PlannerConfig:
     time_limit: float = 5.0  # [s] per planning query (one free-space motion or one pick)
     # -- Grasp filter.
     hand_margin: float = 0.004  # [m] hand boxes grown by this for the point-cloud check
+    target_margin: float = 0.0  # [m] the same for points of the grasped segment (when labels are known)
     width_margin: float = 0.01  # [m] the open hand is checked at grasp width + this (capped at 0.08)
     static_margin: float = 0.002  # [m] hand boxes grown by this against table, bin and known boxes
     max_approach_up: float = 0.5  # largest world-z component of the approach axis (0.5: 30 deg upwards)
@@ -303,26 +304,32 @@ def _check(value, tp, where: str, errors: list[str]) -> None:
         _check(item, fields[key], f"{where + '.' if where else ''}{key}", errors)
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Reads and validates a scenario YAML file; raises ScenarioError naming file and key."""
+def load_typed_yaml(path: str | Path, schema, what: str = "scenario"):
+    """Reads YAML file `path` into dataclass `schema` (defaults for missing keys) after checking every
+    key and scalar type; raises ScenarioError naming the file, the key path and the expectation."""
     path = Path(path)
     if not path.is_file():
-        raise ScenarioError(f"{path}: scenario file not found")
+        raise ScenarioError(f"{path}: {what} file not found")
     try:
         raw = yaml.load(path.read_text(), Loader=_TagTolerantLoader)
     except yaml.YAMLError as e:
         raise ScenarioError(f"{path}: not valid YAML: {e}") from None
     if not isinstance(raw, dict):
-        raise ScenarioError(f"{path}: expected a mapping of scenario keys at the top level, got {raw!r}")
+        raise ScenarioError(f"{path}: expected a mapping of {what} keys at the top level, got {raw!r}")
     errors: list[str] = []
-    _check(raw, Scenario, "", errors)
+    _check(raw, schema, "", errors)
     if errors:
         raise ScenarioError(f"{path}: " + "; ".join(errors))
     try:
-        scenario = yaml_load_typed(schema=Scenario, filename=str(path), defaults=Scenario())
+        return yaml_load_typed(schema=schema, filename=str(path), defaults=schema())
     except Exception as e:  # Drake raises RuntimeError / ValueError / TypeError with its own wording.
         raise ScenarioError(f"{path}: {e}") from None
-    scenario.base_dir = path.resolve().parent
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Reads and validates a scenario YAML file; raises ScenarioError naming file and key."""
+    scenario = load_typed_yaml(path, Scenario)
+    scenario.base_dir = Path(path).resolve().parent
     validate_scenario(scenario, source=str(path))
     return scenario
 

@@ -1,0 +1,323 @@
+"""The cluttered-table pick experiment: scenes, the two-attempt protocol, results and resumption.
+
+Protocol (Contact-GraspNet's robot study): in each scene the targets are picked in the
+scene's fixed order; each target gets at most `max_attempts` attempts without
+rearranging (the scene is perceived again before a second attempt); a target still on
+the table after its attempts is removed and the next one follows; an object knocked
+off the table counts against the attempt that did it (and leaves the scene).
+
+Every attempt is simulated in a fresh station built from the scene with the objects
+that remain, at the poses where the previous attempt left them, so an attempt is a
+pure function of (scene, poses, target, seed). Each attempt appends one line to a
+JSONL file, including the object poses it left behind; rerunning resumes from there.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+
+from pickplace.planning_scene import make_planning_scene
+from pickplace.scenario import Scenario, _transform, load_scenario, load_typed_yaml
+from pickplace.sequencer import EMPTY_HAND_WIDTH, Cause, PickSequencer, make_grasp_generator
+from pickplace.station import make_station
+
+log = logging.getLogger(__name__)
+
+DISPLACED = 0.02  # [m] another object moved more than this: the attempt disturbed the scene
+
+
+@dataclass
+class ExperimentConfig:
+    """`scenarios/experiment.yaml`: which scenes, and the protocol's limits."""
+    scenes: list[str] = field(default_factory=list)  # scenario files, relative to this file
+    max_attempts: int = 2
+    max_attempt_time: float = 60.0  # [s] simulated, per attempt
+    seed: int = 0
+
+
+def load_experiment(path: str | Path) -> tuple[ExperimentConfig, list[Path]]:
+    config = load_typed_yaml(path, ExperimentConfig, what="experiment")
+    base = Path(path).resolve().parent
+    scenes = [base / s for s in config.scenes]
+    for i, scene in enumerate(scenes):
+        if not scene.is_file():
+            from pickplace.scenario import ScenarioError
+            raise ScenarioError(f"{path}: scenes[{i}]: file not found: {scene}")
+    if config.max_attempts < 1:
+        from pickplace.scenario import ScenarioError
+        raise ScenarioError(f"{path}: max_attempts: expected >= 1, got {config.max_attempts}")
+    return config, scenes
+
+
+# ----------------------------------------------------------------------------------------------
+# One attempt.
+
+
+def _pose_list(X: RigidTransform) -> list[float]:
+    """[x, y, z, qw, qx, qy, qz] of a pose."""
+    q = X.rotation().ToQuaternion()
+    return [*np.round(X.translation(), 6).tolist(), *np.round([q.w(), q.x(), q.y(), q.z()], 6).tolist()]
+
+
+def _pose_from_list(values) -> RigidTransform:
+    from pydrake.common.eigen_geometry import Quaternion
+    x, y, z, qw, qx, qy, qz = values
+    return RigidTransform(RotationMatrix(Quaternion(np.array([qw, qx, qy, qz]) / np.linalg.norm([qw, qx, qy, qz]))),
+                          [x, y, z])
+
+
+def scene_with_poses(scenario: Scenario, poses: dict[str, list[float]]) -> Scenario:
+    """A copy of `scenario` holding only the objects in `poses`, at those poses."""
+    import copy
+    scene = copy.deepcopy(scenario)
+    scene.base_dir = scenario.base_dir
+    objects = []
+    for obj in scenario.objects:
+        if obj.name in poses:
+            X = _pose_from_list(poses[obj.name])
+            o = copy.deepcopy(obj)
+            o.X_WO = _transform(X.translation(), np.degrees(X.rotation().ToRollPitchYaw().vector()))
+            objects.append(o)
+    scene.objects = objects
+    scene.targets = [t for t in scenario.targets if t in poses]
+    return scene
+
+
+def in_bin(scenario: Scenario, p_WO: np.ndarray) -> bool:
+    """Whether an object origin lies inside the bin's walls (up to 5 cm above the rim)."""
+    b = scenario.bin
+    p_B = b.X_WB.GetDeterministicValue().inverse().multiply(p_WO)
+    ix, iy, h = b.inner_size
+    return abs(p_B[0]) < ix / 2 and abs(p_B[1]) < iy / 2 and -0.01 < p_B[2] < h + b.wall_thickness + 0.05
+
+
+def on_table(scenario: Scenario, p_WO: np.ndarray) -> bool:
+    t = scenario.table
+    return (abs(p_WO[0] - t.center_xy[0]) < t.size[0] / 2 and abs(p_WO[1] - t.center_xy[1]) < t.size[1] / 2
+            and p_WO[2] > t.top_z - 0.02)
+
+
+@dataclass
+class AttemptResult:
+    scene: str
+    target: str
+    attempt: int  # 1-based
+    success: bool
+    cause: str  # "success" or why not
+    record: dict  # the sequencer's AttemptRecord
+    poses_after: dict[str, list[float]]  # objects left on the table (and their poses)
+    displaced: list[str]  # other objects moved more than DISPLACED
+    knocked_off: list[str]
+    wall_time: float  # [s]
+    sim_time: float  # [s]
+    seed: int
+
+    def to_json(self) -> dict:
+        return dict(self.__dict__)
+
+
+def run_attempt(scenario: Scenario, scene_name: str, poses: dict[str, list[float]], target: str, attempt: int,
+                generate, seed: int, max_time: float = 60.0, meshcat=None) -> AttemptResult:
+    """Simulates one attempt on `target` with the objects at `poses`."""
+    t_wall = time.perf_counter()
+    scene = scene_with_poses(scenario, poses)
+    station = make_station(scene, meshcat=meshcat)
+    planning = make_planning_scene(scene)
+    label = int(station.object_body(target).index())
+    builder = DiagramBuilder()
+    builder.AddSystem(station.diagram)
+    sequencer = builder.AddSystem(PickSequencer(planning, generate, target, label, scene.robot.initial_positions,
+                                                scene.planner, seed=seed))
+    d = station.diagram
+    camera = station.camera_names[0]
+    builder.Connect(d.GetOutputPort("arm.state"), sequencer.GetInputPort("arm.state"))
+    builder.Connect(d.GetOutputPort("hand.state"), sequencer.GetInputPort("hand.state"))
+    builder.Connect(d.GetOutputPort(f"{camera}.point_cloud_C"), sequencer.GetInputPort("point_cloud_C"))
+    builder.Connect(d.GetOutputPort(f"{camera}.label_image"), sequencer.GetInputPort("label_image"))
+    builder.Connect(d.GetOutputPort(f"{camera}.X_WC"), sequencer.GetInputPort("X_WC"))
+    builder.Connect(sequencer.GetOutputPort("arm.desired_state"), d.GetInputPort("arm.desired_state"))
+    builder.Connect(sequencer.GetOutputPort("hand.width"), d.GetInputPort("hand.width"))
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    plant = station.plant
+    plant_context = plant.GetMyContextFromRoot(context)
+    start = {n: plant.EvalBodyPoseInWorld(plant_context, station.object_body(n)).translation().copy()
+             for n in station.objects}
+    if meshcat is not None:
+        meshcat.StartRecording(frames_per_second=30.0, set_visualizations_while_recording=False)
+    simulator.Initialize()
+    sequencer_context = sequencer.GetMyContextFromRoot(context)
+    while not sequencer.is_done(sequencer_context) and context.get_time() < max_time:
+        simulator.AdvanceTo(context.get_time() + 0.25)
+    # Let what was released come to rest.
+    simulator.AdvanceTo(context.get_time() + 0.5)
+    record = sequencer.GetOutputPort("record").Eval(sequencer_context)
+
+    poses_after, displaced, knocked = {}, [], []
+    target_in_bin = False
+    for name in station.objects:
+        X = plant.EvalBodyPoseInWorld(plant_context, station.object_body(name))
+        p = X.translation()
+        if name == target and in_bin(scene, p):
+            target_in_bin = True
+            continue
+        if in_bin(scene, p):
+            continue  # another object went into the bin with it: it leaves the scene
+        if not on_table(scene, p):
+            knocked.append(name)
+            continue
+        poses_after[name] = _pose_list(X)
+        if name != target and np.linalg.norm(p - start[name]) > DISPLACED:
+            displaced.append(name)
+    knocked_others = [n for n in knocked if n != target]
+    if not sequencer.is_done(sequencer_context):
+        cause = "timeout"
+    elif knocked_others:
+        cause = "knocked_object_off_table"
+    elif target_in_bin:
+        cause = "success"
+    elif record.cause != Cause.EXECUTED.value:
+        cause = record.cause
+    elif record.hand_width_after_lift > EMPTY_HAND_WIDTH:
+        cause = "dropped"  # held after the lift, not in the bin at the end
+    else:
+        cause = "missed"  # closed on it, lost it during the lift
+    return AttemptResult(scene=scene_name, target=target, attempt=attempt, success=cause == "success", cause=cause,
+                         record=record.to_json(), poses_after=poses_after, displaced=displaced, knocked_off=knocked,
+                         wall_time=round(time.perf_counter() - t_wall, 3), sim_time=round(context.get_time(), 3),
+                         seed=seed)
+
+
+# ----------------------------------------------------------------------------------------------
+# The protocol over one scene, resumable.
+
+
+def attempt_seed(base: int, scene_index: int, target_index: int, attempt: int) -> int:
+    return int(np.random.SeedSequence([base, scene_index, target_index, attempt]).generate_state(1)[0])
+
+
+def initial_poses(scenario: Scenario) -> dict[str, list[float]]:
+    return {o.name: _pose_list(o.X_WO.GetDeterministicValue()) for o in scenario.objects}
+
+
+def run_scene(scene_path: Path, scene_index: int, generator: str, config: ExperimentConfig, results: Path,
+              record_dir: Path | None = None, progress=None) -> list[dict]:
+    """Runs (or resumes) the protocol on one scene; appends each attempt to `results` (JSONL)."""
+    scenario = load_scenario(scene_path)
+    scene_name = scene_path.stem
+    done = [r for r in read_results(results) if r["scene"] == scene_name]
+    generate = None
+    meshcat = None
+    if record_dir is not None:
+        from pydrake.geometry import Meshcat
+        meshcat = Meshcat()
+    poses = done[-1]["poses_after"] if done else initial_poses(scenario)
+    finished = {(r["target"], r["attempt"]) for r in done}
+    out = list(done)
+    for target_index, target in enumerate(scenario.targets):
+        history = [r for r in out if r["target"] == target]
+        if any(r["success"] for r in history):
+            continue
+        for attempt in range(1, config.max_attempts + 1):
+            if (target, attempt) in finished:
+                continue
+            if target not in poses:
+                break  # knocked off the table earlier: nothing left to pick
+            if generate is None:
+                generate = make_grasp_generator(scenario.grasp_generator, generator)
+            seed = attempt_seed(config.seed, scene_index, target_index, attempt)
+            result = run_attempt(scenario, scene_name, poses, target, attempt, generate, seed,
+                                 config.max_attempt_time, meshcat=meshcat)
+            row = result.to_json()
+            row["generator"] = generator
+            append_result(results, row)
+            out.append(row)
+            poses = result.poses_after
+            if progress is not None:
+                progress(row)
+            if result.success:
+                break
+        if target in poses and not any(r["success"] for r in out if r["target"] == target):
+            poses = {n: p for n, p in poses.items() if n != target}  # removed after its failed attempts
+    if meshcat is not None:
+        from pickplace.simulation import write_recording
+        write_recording(meshcat, record_dir / f"{scene_name}.html")
+    return out
+
+
+def read_results(path: Path) -> list[dict]:
+    if not Path(path).is_file():
+        return []
+    rows = []
+    for i, line in enumerate(Path(path).read_text().splitlines()):
+        if line.strip():
+            try:
+                rows.append(json.loads(line))
+            except json.JSONDecodeError as e:
+                raise ValueError(f"{path}:{i + 1}: not a JSON line ({e}); remove the broken line to resume") from None
+    return rows
+
+
+def append_result(path: Path, row: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a") as f:
+        f.write(json.dumps(row) + "\n")
+        f.flush()
+
+
+def _scene_task(task):
+    """One scene in a worker process: results go to the scene's own JSONL file."""
+    scene_path, scene_index, generator, config, out_dir, record_dir = task
+    logging.basicConfig(level=logging.WARNING)
+    results = out_dir / "attempts" / f"{Path(scene_path).stem}.jsonl"
+    run_scene(Path(scene_path), scene_index, generator, config, results, record_dir)
+    return str(results)
+
+
+def run_experiment(experiment_path: Path, generator: str, out_dir: Path, workers: int = 1, executor: str = "local",
+                   record_dir: Path | None = None) -> list[dict]:
+    """All scenes (in parallel over `workers`), then the merged per-attempt JSONL in `out_dir`."""
+    from tqdm import tqdm
+
+    from grasping.parallel import map_tasks
+
+    config, scenes = load_experiment(experiment_path)
+    out_dir = Path(out_dir)
+    tasks = [(str(p), i + 1, generator, config, out_dir, record_dir) for i, p in enumerate(scenes)]
+    t0 = time.perf_counter()
+    with tqdm(total=len(tasks), desc=f"{generator}: scenes", unit="scene") as bar:
+        for _ in map_tasks(_scene_task, tasks, executor=executor, workers=workers):
+            bar.update(1)
+    rows = [r for p in scenes for r in read_results(out_dir / "attempts" / f"{p.stem}.jsonl")]
+    merged = out_dir / "attempts.jsonl"
+    merged.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    log.info("%s: %d attempts in %.0f s", generator, len(rows), time.perf_counter() - t0)
+    return rows
+
+
+def summarize(rows: list[dict], targets_per_scene: dict[str, list[str]]) -> dict:
+    """The paper's figures: success rate, first-attempt success rate, number of attempts; per scene; causes."""
+    def figures(scene_rows, targets):
+        n = len(targets)
+        picked = {(r["scene"], r["target"]) for r in scene_rows if r["success"]}
+        first = {(r["scene"], r["target"]) for r in scene_rows if r["success"] and r["attempt"] == 1}
+        causes = {}
+        for r in scene_rows:
+            if not r["success"]:
+                causes[r["cause"]] = causes.get(r["cause"], 0) + 1
+        return {"targets": n, "success": len(picked), "first_attempt": len(first), "attempts": len(scene_rows),
+                "success_rate": len(picked) / n if n else 0.0, "first_attempt_rate": len(first) / n if n else 0.0,
+                "failure_causes": causes}
+
+    per_scene = {s: figures([r for r in rows if r["scene"] == s], t) for s, t in targets_per_scene.items()}
+    total = figures(rows, [(s, t) for s, ts in targets_per_scene.items() for t in ts])
+    return {"total": total, "scenes": per_scene}

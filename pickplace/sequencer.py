@@ -1,0 +1,277 @@
+"""The pick sequencer: a Drake system (state machine) that drives one pick attempt.
+
+perceive (render the camera, segment the target from the label image) -> generate grasps
+-> filter (pickplace.feasibility) -> plan (pickplace.planner.plan_pick) -> approach
+-> close the hand -> lift and transport to the bin -> release -> return home -> done.
+
+Planning runs inside the PERCEIVE update, so it takes wall time but no simulated time.
+The outcome of the attempt (`AttemptRecord`) says where it stopped; whether the object
+ended in the bin is judged by the experiment runner from the plant state.
+
+Ports: inputs `arm.state` (14), `hand.state` (2), `point_cloud_C` (PointCloud),
+`label_image` (ImageLabel16I), `X_WC` (RigidTransform); outputs `arm.desired_state`
+(14) and `hand.width` (1), which connect to the station's ports of the same names,
+and `record` (AttemptRecord).
+"""
+from __future__ import annotations
+
+import dataclasses
+import enum
+import functools
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.perception import PointCloud
+from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.sensors import ImageLabel16I
+
+from grasping.types import GraspSet
+from pickplace.feasibility import filter_grasps
+from pickplace.planner import concatenate, plan_joint_motion, plan_pick
+from pickplace.planning_scene import PlanningScene
+from pickplace.scenario import GraspGeneratorConfig, PlannerConfig
+
+OPEN_WIDTH = 0.08  # [m]
+CLOSE_TIME = 1.0  # [s] of simulated time given to the fingers to close
+RELEASE_TIME = 0.6  # [s] to open the hand over the bin
+EMPTY_HAND_WIDTH = 0.004  # [m] fingers closer than this hold nothing
+SETTLE_TIME = 0.05  # [s] before perceiving
+
+
+class Mode(enum.IntEnum):
+    PERCEIVE = 0
+    TO_GRASP = 1
+    CLOSE = 2
+    TRANSPORT = 3
+    RELEASE = 4
+    RETURN = 5
+    DONE = 6
+
+
+class Cause(str, enum.Enum):
+    """Where an attempt ended. EXECUTED: the whole motion ran; the runner decides success."""
+    EXECUTED = "executed"
+    NO_GRASP_ON_TARGET = "no_grasp_on_target"
+    NONE_FEASIBLE = "none_feasible"
+    PLANNING_FAILED = "planning_failed"
+    MISSED = "missed"
+    NOT_VISIBLE = "target_not_visible"
+
+
+@dataclass
+class AttemptRecord:
+    """What the sequencer did in one attempt; times are wall seconds unless named sim_."""
+    target: str
+    cause: str = ""
+    visible_points: int = 0
+    grasps: int = 0  # generated on the target
+    feasible: int = 0
+    plans_tried: int = 0
+    grasp: dict = field(default_factory=dict)  # the executed grasp: score, width, X_WG (4x4 list)
+    hand_width_after_close: float = float("nan")  # [m]
+    hand_width_after_lift: float = float("nan")  # [m]
+    timings: dict[str, float] = field(default_factory=dict)  # perceive, generate, filter, plan, return_plan
+    sim_times: dict[str, float] = field(default_factory=dict)  # simulated time at which each mode began
+    reasons: dict[str, int] = field(default_factory=dict)  # filter rejections by reason
+    plan_failures: list[str] = field(default_factory=list)
+
+    def to_json(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+@dataclass
+class _State:
+    mode: Mode = Mode.PERCEIVE
+    mode_start: float = 0.0
+    trajectory: object = None  # q(t) played from `trajectory_start`
+    trajectory_start: float = 0.0
+    second: object = None  # lift + transport, played after CLOSE
+    lift_end: float = 0.0  # [s] into `second` where the lift ends
+    hand: float = OPEN_WIDTH
+    q_hold: np.ndarray | None = None
+    record: AttemptRecord | None = None
+
+
+def make_grasp_generator(config: GraspGeneratorConfig, kind: str | None = None):
+    """`generate(points_C, segments, seed) -> GraspSet` for `kind` (default config.kind):
+    contact_graspnet (the shipped or configured checkpoint) or antipodal."""
+    kind = kind or config.kind
+    if kind == "antipodal":
+        from grasping.antipodal import AntipodalGenerator
+        return AntipodalGenerator(max_grasps=config.max_grasps).predict
+    if kind == "contact_graspnet":
+        from grasping.contact_graspnet.inference import ContactGraspNetGenerator
+        network = ContactGraspNetGenerator.from_checkpoint(config.checkpoint or None,
+                                                           score_threshold=config.score_threshold)
+        return functools.partial(network.predict, local_regions=config.local_regions)
+    raise ValueError(f"grasp generator: expected contact_graspnet or antipodal, got {kind!r}")
+
+
+class PickSequencer(LeafSystem):
+    """Drives one pick of `target` (label value `target_label` in the camera's label image)."""
+
+    def __init__(self, scene: PlanningScene, generate, target: str, target_label: int, q_home,
+                 planner: PlannerConfig | None = None, seed: int = 0, max_plans: int = 5,
+                 period: float = 0.01, min_visible_points: int = 30):
+        """`generate(points_C, segments=, seed=) -> GraspSet` (see make_grasp_generator); the target's
+        points get segment 0, all others -1."""
+        super().__init__()
+        self._scene, self._generate, self._planner = scene, generate, planner or PlannerConfig()
+        self._target, self._label, self._q_home = target, int(target_label), np.asarray(q_home, float)
+        self._seed, self._max_plans = seed, max_plans
+        self._min_visible = min_visible_points
+        self.DeclareVectorInputPort("arm.state", 14)
+        self.DeclareVectorInputPort("hand.state", 2)
+        self.DeclareAbstractInputPort("point_cloud_C", AbstractValue.Make(PointCloud()))
+        self.DeclareAbstractInputPort("label_image", AbstractValue.Make(ImageLabel16I()))
+        self.DeclareAbstractInputPort("X_WC", AbstractValue.Make(RigidTransform()))
+        self._state_index = self.DeclareAbstractState(AbstractValue.Make(_State(record=AttemptRecord(target))))
+        deps = {self.time_ticket(), self.abstract_state_ticket(self._state_index)}
+        self.DeclareVectorOutputPort("arm.desired_state", 14, self._calc_arm, prerequisites_of_calc=deps)
+        self.DeclareVectorOutputPort("hand.width", 1, self._calc_hand, prerequisites_of_calc=deps)
+        self.DeclareAbstractOutputPort("record", lambda: AbstractValue.Make(AttemptRecord(target)),
+                                       self._calc_record, prerequisites_of_calc=deps)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
+
+    # -- outputs ------------------------------------------------------------------------------
+
+    def _state(self, context) -> _State:
+        return context.get_abstract_state(self._state_index).get_value()
+
+    def _calc_arm(self, context, output: BasicVector):
+        s = self._state(context)
+        if s.trajectory is not None:
+            t = np.clip(context.get_time() - s.trajectory_start, s.trajectory.start_time(), s.trajectory.end_time())
+            q = s.trajectory.value(t).ravel()
+            v = s.trajectory.EvalDerivative(t, 1).ravel() if t < s.trajectory.end_time() else np.zeros(7)
+            output.SetFromVector(np.concatenate([q, v]))
+        else:
+            q = s.q_hold if s.q_hold is not None else self.get_input_port(0).Eval(context)[:7]
+            output.SetFromVector(np.concatenate([q, np.zeros(7)]))
+
+    def _calc_hand(self, context, output: BasicVector):
+        output.SetFromVector([self._state(context).hand])
+
+    def _calc_record(self, context, output):
+        output.set_value(self._state(context).record)
+
+    def is_done(self, context) -> bool:
+        return self._state(context).mode == Mode.DONE
+
+    # -- the state machine -------------------------------------------------------------------------
+
+    def _update(self, context, state):
+        s = dataclasses.replace(self._state(context))
+        s.record = dataclasses.replace(s.record)
+        t = context.get_time()
+        q = self.get_input_port(0).Eval(context)[:7]
+        width = self.get_input_port(1).Eval(context)[0]
+        if s.q_hold is None:
+            s.q_hold = q.copy()
+        trajectory_done = s.trajectory is not None and t - s.trajectory_start >= s.trajectory.end_time()
+
+        if s.mode == Mode.PERCEIVE and t - s.mode_start >= SETTLE_TIME:
+            self._perceive_and_plan(context, s, q, t)
+        elif s.mode == Mode.TO_GRASP and trajectory_done:
+            self._enter(s, Mode.CLOSE, t, hold=s.trajectory)
+            s.hand = 0.0
+        elif s.mode == Mode.CLOSE and t - s.mode_start >= CLOSE_TIME:
+            s.record.hand_width_after_close = float(width)
+            if width < EMPTY_HAND_WIDTH:
+                s.record.cause = Cause.MISSED.value
+                s.hand = OPEN_WIDTH
+                self._go_home(s, q, t)
+            else:
+                self._enter(s, Mode.TRANSPORT, t)
+                s.trajectory, s.trajectory_start = s.second, t
+        elif s.mode == Mode.TRANSPORT:
+            if np.isnan(s.record.hand_width_after_lift) and t - s.trajectory_start >= s.lift_end:
+                s.record.hand_width_after_lift = float(width)
+            if trajectory_done:
+                self._enter(s, Mode.RELEASE, t, hold=s.trajectory)
+                s.hand = OPEN_WIDTH
+        elif s.mode == Mode.RELEASE and t - s.mode_start >= RELEASE_TIME:
+            s.record.cause = s.record.cause or Cause.EXECUTED.value
+            self._go_home(s, q, t)
+        elif s.mode == Mode.RETURN and (s.trajectory is None or trajectory_done):
+            self._enter(s, Mode.DONE, t, hold=s.trajectory)
+        state.get_mutable_abstract_state(self._state_index).set_value(s)
+
+    def _enter(self, s: _State, mode: Mode, t: float, hold=None):
+        if hold is not None:
+            s.q_hold = hold.value(hold.end_time()).ravel()
+            s.trajectory = None
+        s.mode, s.mode_start = mode, t
+        s.record.sim_times[mode.name.lower()] = round(t, 4)
+
+    def _go_home(self, s: _State, q, t):
+        t0 = time.perf_counter()
+        home = plan_joint_motion(self._scene, q, self._q_home, self._planner)
+        s.record.timings["return_plan"] = time.perf_counter() - t0
+        self._enter(s, Mode.RETURN, t)
+        s.q_hold = q.copy()
+        s.trajectory = home.trajectory if home.success else None
+        s.trajectory_start = t
+
+    def _finish(self, s: _State, cause: Cause, t: float, q):
+        s.record.cause = cause.value
+        s.q_hold = q.copy()
+        self._enter(s, Mode.DONE, t)
+
+    def _perceive_and_plan(self, context, s: _State, q, t):
+        record = s.record
+        t0 = time.perf_counter()
+        cloud = self.get_input_port(2).Eval(context)
+        labels = self.get_input_port(3).Eval(context).data[:, :, 0].reshape(-1)
+        X_WC = self.get_input_port(4).Eval(context)
+        xyz = cloud.xyzs().T
+        valid = np.isfinite(xyz).all(axis=1)
+        points_C = xyz[valid].astype(np.float64)
+        segments = np.where(labels[valid] == self._label, 0, -1).astype(np.int64)
+        record.visible_points = int((segments == 0).sum())
+        record.timings["perceive"] = time.perf_counter() - t0
+        if record.visible_points < self._min_visible:
+            return self._finish(s, Cause.NOT_VISIBLE, t, q)
+
+        t0 = time.perf_counter()
+        grasps_C: GraspSet = self._generate(points_C, segments=segments, seed=self._seed)
+        grasps_C = grasps_C.select(grasps_C.segment_ids == 0)
+        record.timings["generate"] = time.perf_counter() - t0
+        record.grasps = len(grasps_C)
+        if len(grasps_C) == 0:
+            return self._finish(s, Cause.NO_GRASP_ON_TARGET, t, q)
+
+        t0 = time.perf_counter()
+        points_W = X_WC.multiply(points_C.T).T
+        target_W = np.where(segments == 0, 0, -1)
+        result = filter_grasps(self._scene, grasps_C, q, cloud=points_W, segments=target_W,
+                               config=self._planner, X_WF=X_WC.GetAsMatrix4(), max_feasible=self._max_plans)
+        record.timings["filter"] = time.perf_counter() - t0
+        record.feasible = len(result.feasible)
+        record.reasons = result.counts()
+        if not result.feasible:
+            return self._finish(s, Cause.NONE_FEASIBLE, t, q)
+
+        t0 = time.perf_counter()
+        for candidate in result.feasible[:self._max_plans]:
+            record.plans_tried += 1
+            plan = plan_pick(self._scene, q, candidate, self._planner)
+            if plan.success:
+                break
+            record.plan_failures.append(plan.reason)
+        record.timings["plan"] = time.perf_counter() - t0
+        if not plan.success:
+            return self._finish(s, Cause.PLANNING_FAILED, t, q)
+
+        record.grasp = {"score": candidate.score, "width": candidate.width, "twin": candidate.twin,
+                        "X_WG": np.asarray(candidate.X_WG).round(5).tolist()}
+        parts = plan.segments
+        s.trajectory = concatenate([parts["transit"].trajectory, parts["approach"].trajectory])
+        s.second = concatenate([parts["lift"].trajectory, parts["transport"].trajectory])
+        s.lift_end = parts["lift"].duration
+        s.trajectory_start = t
+        s.hand = min(OPEN_WIDTH, candidate.width + self._planner.width_margin)
+        self._enter(s, Mode.TO_GRASP, t)
