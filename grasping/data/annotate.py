@@ -27,7 +27,7 @@ import numpy as np
 
 from grasping import gripper
 from grasping.data import raycast
-from grasping.data.objects import ProceduralObject
+from grasping.data.objects import ProceduralObject, mesh_digest
 
 FRICTION = 0.5
 """Friction coefficient of the analytic cone test."""
@@ -35,7 +35,7 @@ SAMPLING_CONE = 0.2
 """Half-angle (rad) of the cone about the inward normal that candidate closing directions are drawn from:
 narrower than the friction cone because a pad tilted by more than ~15 deg against a flat face already
 overlaps it at the commanded opening (width + 5 mm)."""
-ANNOTATION_VERSION = 1
+ANNOTATION_VERSION = 2
 DEFAULT_CACHE = Path(__file__).resolve().parents[2] / ".cache" / "grasping"
 
 
@@ -46,6 +46,7 @@ class Annotation:
     flags (N,) each; positive = contacts_ok & friction_ok & collision_free."""
 
     object_id: str
+    mesh_digest: str
     X: np.ndarray
     widths: np.ndarray
     openings: np.ndarray
@@ -60,7 +61,7 @@ class Annotation:
 
     def select(self, mask) -> Annotation:
         kw = {f.name: getattr(self, f.name) for f in fields(self)}
-        return Annotation(**{k: (v if k == "object_id" else v[mask]) for k, v in kw.items()})
+        return Annotation(**{k: (v if isinstance(v, str) else v[mask]) for k, v in kw.items()})
 
     def positives(self) -> Annotation:
         return self.select(self.positive)
@@ -80,6 +81,7 @@ class Annotation:
                 raise ValueError(f"{path}: annotation version {int(data['version'])}, expected {ANNOTATION_VERSION}")
             kw = {f.name: data[f.name] for f in fields(cls)}
         kw["object_id"] = str(kw["object_id"])
+        kw["mesh_digest"] = str(kw["mesh_digest"])
         return cls(**kw)
 
 
@@ -302,7 +304,7 @@ def annotate_object(obj: ProceduralObject, n_samples: int = 1000, n_approach: in
     query = MeshQuery.from_object(obj, seed=int(rng.integers(1 << 31)))
     X, openings = sample_candidates(query, rng, n_samples, n_approach, mesh=obj.mesh)
     lab = label_poses(query, X, openings, mu)
-    return Annotation(obj.object_id, X.astype(np.float32), np.nan_to_num(lab["widths"]).astype(np.float32),
+    return Annotation(obj.object_id, mesh_digest(obj.mesh), X.astype(np.float32), np.nan_to_num(lab["widths"]).astype(np.float32),
                       openings.astype(np.float32), lab["contacts"].astype(np.float32), lab["contacts_ok"],
                       lab["friction_ok"], lab["collision_free"], lab["positive"])
 
@@ -316,8 +318,17 @@ def annotate_cached(object_id: str, cache: str | Path = DEFAULT_CACHE, **kwargs)
     from grasping.data.objects import object_by_id
 
     path = annotation_path(object_id, cache)
-    if not path.is_file():
-        annotate_object(object_by_id(object_id), **kwargs).save(path)
+    obj = None
+    if path.is_file():
+        obj = object_by_id(object_id)
+        try:
+            with np.load(path) as data:
+                current = int(data["version"]) == ANNOTATION_VERSION and str(data["mesh_digest"]) == mesh_digest(obj.mesh)
+        except (KeyError, ValueError, OSError):
+            current = False
+        if current:
+            return path
+    annotate_object(obj or object_by_id(object_id), **kwargs).save(path)
     return path
 
 

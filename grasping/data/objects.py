@@ -457,13 +457,11 @@ def _union(rng):
         pts = anchor.sample(1) if False else anchor.vertices[int(rng.integers(len(anchor.vertices)))]
         m.apply_translation(pts - m.centroid + 0.3 * (anchor.centroid - pts))
         parts.append(m)
-    # drop it on its widest base: rotate so the smallest principal extent is vertical
-    v = np.vstack([p.vertices for p in parts])
-    _, _, axes = np.linalg.svd(v - v.mean(axis=0), full_matrices=False)
-    R = np.eye(4)
-    R[:3, :3] = axes[[0, 1, 2]]
-    if np.linalg.det(R[:3, :3]) < 0:
-        R[2, :3] *= -1
+    # rest it in its most probable stable pose (quasi-static drop onto its hull faces)
+    whole = trimesh.util.concatenate(parts)
+    com = sum(p.center_mass * p.volume for p in parts) / sum(p.volume for p in parts)
+    transforms, probs = trimesh.poses.compute_stable_poses(whole, center_mass=com, n_samples=1)
+    R = transforms[int(np.argmax(probs))]
     for p in parts:
         p.apply_transform(R)
     ext = np.ptp(np.vstack([p.vertices for p in parts]), axis=0)
