@@ -8,8 +8,8 @@ cheapest checks first:
 2. the open hand (at width + margin) swept from the pre-grasp to the grasp, and lifted, against the
    known static scene as analytic oriented boxes (`hand_collides_with_table` / `_bin` / `_obstacle`);
 3. the same swept hand against the observed point cloud with a cKDTree
-   (`hand_collides_with_cloud`; with per-point segment labels, points of the target segment between
-   the fingers are expected, points of another segment there give `other_object_between_fingers`,
+   (`hand_collides_with_cloud`; with per-point segment labels, the target's own points get the smaller
+   `target_margin`, points of the target segment between the fingers are expected, points of another segment there give `other_object_between_fingers`,
    and the lift is checked against the other segments: `lift_collides_with_cloud`);
 4. only for survivors, in score order: Drake InverseKinematics to the grasp (seeded from the current
    and the nominal configuration, cost: joint distance from the current one), then to the pre-grasp
@@ -405,8 +405,9 @@ def _cheap_checks(c: GraspCandidate, scene: PlanningScene, cloud: SceneCloud, co
         grasp_shape = HandShape.make(c.opening, config.hand_margin, 0.0)
         between_at_grasp = HandShape(np.array([[0.0, 0.0, BASELINE_DEPTH]]), np.array([[0.009, q, 0.009]]),
                                      ["between"])
-        shapes[key] = (swept_static, swept_cloud, between, grasp_shape, between_at_grasp)
-    swept_static, swept_cloud, between, grasp_shape, between_at_grasp = shapes[key]
+        swept_target = HandShape.make(c.opening, config.target_margin, config.pregrasp_distance)
+        shapes[key] = (swept_static, swept_cloud, between, grasp_shape, between_at_grasp, swept_target)
+    swept_static, swept_cloud, between, grasp_shape, between_at_grasp, swept_target = shapes[key]
 
     # Known static geometry: the swept hand at the grasp, and the hand lifted.
     X_lift = lift_pose(X, config.lift_height)
@@ -422,12 +423,16 @@ def _cheap_checks(c: GraspCandidate, scene: PlanningScene, cloud: SceneCloud, co
         if idx:
             idx = np.asarray(idx)
             p_G = (cloud.points_W[idx] - X[:3, 3]) @ X[:3, :3]
-            if np.any(swept_cloud.contains(p_G)):
-                return Reason.HAND_COLLIDES_WITH_CLOUD
             if cloud.segments is not None and c.segment_id >= 0:
+                # The target's own surface sits next to the pads by design: it gets target_margin (its
+                # noise is already in the width margin); everything else gets hand_margin.
                 others = cloud.segments[idx] != c.segment_id
+                if np.any(swept_cloud.contains(p_G[others])) or np.any(swept_target.contains(p_G[~others])):
+                    return Reason.HAND_COLLIDES_WITH_CLOUD
                 if np.any(between.contains(p_G[others])):
                     return Reason.OTHER_OBJECT_BETWEEN_FINGERS
+            elif np.any(swept_cloud.contains(p_G)):
+                return Reason.HAND_COLLIDES_WITH_CLOUD
         # The lift: the hand moved straight up, against points of the other segments (the target is held).
         if cloud.segments is not None and c.segment_id >= 0:
             center_G, radius = grasp_shape.bounding_sphere()

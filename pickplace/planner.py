@@ -628,17 +628,47 @@ def concatenate(trajectories: list) -> CompositeTrajectory:
     return CompositeTrajectory(segments)
 
 
+def held_object_box(points_W: np.ndarray, X_WG, margin: float = 0.005):
+    """(size, X_GO) of a box around an object's observed points (N, 3) held by the hand at X_WG: symmetric
+    about the grasp axis in G's x and y (the unseen back side is assumed like the seen front), the z
+    range of the points; grown by `margin` [m]."""
+    X_WG = X_WG.GetAsMatrix4() if isinstance(X_WG, RigidTransform) else np.asarray(X_WG, float)
+    p_G = (np.asarray(points_W, float).reshape(-1, 3) - X_WG[:3, 3]) @ X_WG[:3, :3]
+    if len(p_G) == 0:
+        return None
+    hx = float(np.max(np.abs(p_G[:, 0]))) + margin
+    hy = float(np.max(np.abs(p_G[:, 1]))) + margin
+    z0, z1 = float(p_G[:, 2].min()) - margin, float(p_G[:, 2].max()) + margin
+    return (2 * hx, 2 * hy, z1 - z0), RigidTransform([0.0, 0.0, (z0 + z1) / 2])
+
+
 def plan_pick(scene: PlanningScene, q_current, grasp: GraspCandidate, config: PlannerConfig | None = None, *,
-              X_WG_drop=None, q_drop=None, cloud_check=None, time_limit: float | None = None) -> PickPlan:
+              X_WG_drop=None, q_drop=None, cloud_obstacles: dict | None = None, held_box=None,
+              cloud_check=None, time_limit: float | None = None) -> PickPlan:
     """current -> pre-grasp (free), -> grasp (line), -> lift (line), -> drop (free), for a feasible grasp
-    from `pickplace.feasibility.filter_grasps` (its IK solutions are used as goals)."""
+    from `pickplace.feasibility.filter_grasps` (its IK solutions are used as goals).
+
+    `cloud_obstacles` {segment id: [BoxObstacle]} (e.g. `segment_columns` of the observed cloud) are added
+    to the collision checker for the free motions: all of them for the transit, all but the target's
+    segment (which is in the hand) for the transport. The approach and the lift are checked against the
+    static scene only (their cloud check is the filter's swept-hand check). `held_box` = (size, X_GO) is
+    attached to the hand for the transport (see `held_object_box`).
+    """
     config = config or PlannerConfig()
     t_start = time.perf_counter()
     deadline = _Deadline(config.time_limit if time_limit is None else time_limit)
     timings: dict[str, float] = {}
     segments: dict[str, PlanResult] = {}
 
+    groups = {seg: f"cloud_{seg}" for seg in (cloud_obstacles or {})}
+
+    def clear():
+        for group in groups.values():
+            scene.clear_extra_obstacles(group)
+        scene.checker.RemoveAllAddedCollisionShapes("held")
+
     def done(success, reason, traj=None, q_d=None):
+        clear()
         timings["total"] = time.perf_counter() - t_start
         times = {}
         if traj is not None:
@@ -652,40 +682,56 @@ def plan_pick(scene: PlanningScene, q_current, grasp: GraspCandidate, config: Pl
         return done(False, "grasp_not_feasible")
     q_current = np.asarray(q_current, float)
 
-    transit = plan_joint_motion(scene, q_current, grasp.q_pregrasp, config, time_limit=deadline.left)
-    segments["transit"] = transit
-    timings["transit"] = transit.timings.get("total", 0.0)
-    if not transit.success:
-        return done(False, f"transit: {transit.reason}")
-    approach = plan_cartesian_line(scene, grasp.q_pregrasp, grasp.X_WG, config, q_goal=grasp.q_grasp,
-                                   cloud_check=cloud_check, time_limit=max(deadline.left, 0.0))
-    segments["approach"] = approach
-    timings["approach"] = approach.timings.get("total", 0.0)
-    if not approach.success:
-        return done(False, f"approach: {approach.reason}")
-    q_grasp = approach.trajectory.value(approach.trajectory.end_time()).ravel()
-    lift = plan_cartesian_line(scene, q_grasp, grasp.X_WG_lift, config, q_goal=grasp.q_lift,
-                               time_limit=max(deadline.left, 0.0))
-    segments["lift"] = lift
-    timings["lift"] = lift.timings.get("total", 0.0)
-    if not lift.success:
-        return done(False, f"lift: {lift.reason}")
-    q_lift = lift.trajectory.value(lift.trajectory.end_time()).ravel()
+    try:
+        t0 = time.perf_counter()
+        for seg, group in groups.items():
+            scene.set_extra_obstacles(cloud_obstacles[seg], group)
+        timings["obstacles"] = time.perf_counter() - t0
+        transit = plan_joint_motion(scene, q_current, grasp.q_pregrasp, config, time_limit=deadline.left)
+        segments["transit"] = transit
+        timings["transit"] = transit.timings.get("total", 0.0)
+        if not transit.success:
+            return done(False, f"transit: {transit.reason}")
+        for group in groups.values():  # approach and lift: static scene only
+            scene.clear_extra_obstacles(group)
+        approach = plan_cartesian_line(scene, grasp.q_pregrasp, grasp.X_WG, config, q_goal=grasp.q_grasp,
+                                       cloud_check=cloud_check, time_limit=max(deadline.left, 0.0))
+        segments["approach"] = approach
+        timings["approach"] = approach.timings.get("total", 0.0)
+        if not approach.success:
+            return done(False, f"approach: {approach.reason}")
+        q_grasp = approach.trajectory.value(approach.trajectory.end_time()).ravel()
+        lift = plan_cartesian_line(scene, q_grasp, grasp.X_WG_lift, config, q_goal=grasp.q_lift,
+                                   time_limit=max(deadline.left, 0.0))
+        segments["lift"] = lift
+        timings["lift"] = lift.timings.get("total", 0.0)
+        if not lift.success:
+            return done(False, f"lift: {lift.reason}")
+        q_lift = lift.trajectory.value(lift.trajectory.end_time()).ravel()
 
-    t0 = time.perf_counter()
-    if q_drop is None:
-        X_drop = X_WG_drop if X_WG_drop is not None else drop_pose(scene, config)
-        ik = solve_ik(scene, X_drop, [q_lift, scene.q_nominal], q_reference=q_lift,
-                      position_tolerance=config.ik_position_tolerance,
-                      orientation_tolerance=config.ik_orientation_tolerance)
-        timings["drop_ik"] = time.perf_counter() - t0
-        if not ik.success:
-            return done(False, "drop: ik_failed")
-        q_drop = ik.q
-    transport = plan_joint_motion(scene, q_lift, q_drop, config, time_limit=max(deadline.left, 0.0))
-    segments["transport"] = transport
-    timings["transport"] = transport.timings.get("total", 0.0)
-    if not transport.success:
-        return done(False, f"transport: {transport.reason}")
-    traj = concatenate([transit.trajectory, approach.trajectory, lift.trajectory, transport.trajectory])
-    return done(True, "ok", traj, q_drop)
+        t0 = time.perf_counter()
+        if q_drop is None:
+            X_drop = X_WG_drop if X_WG_drop is not None else drop_pose(scene, config)
+            ik = solve_ik(scene, X_drop, [q_lift, scene.q_nominal], q_reference=q_lift,
+                          position_tolerance=config.ik_position_tolerance,
+                          orientation_tolerance=config.ik_orientation_tolerance)
+            timings["drop_ik"] = time.perf_counter() - t0
+            if not ik.success:
+                return done(False, "drop: ik_failed")
+            q_drop = ik.q
+        t0 = time.perf_counter()
+        for seg, group in groups.items():
+            if seg != grasp.segment_id:
+                scene.set_extra_obstacles(cloud_obstacles[seg], group)
+        timings["obstacles"] += time.perf_counter() - t0
+        if held_box is not None:
+            scene.attach_box_to_hand(*held_box, group="held")
+        transport = plan_joint_motion(scene, q_lift, q_drop, config, time_limit=max(deadline.left, 0.0))
+        segments["transport"] = transport
+        timings["transport"] = transport.timings.get("total", 0.0)
+        if not transport.success:
+            return done(False, f"transport: {transport.reason}")
+        traj = concatenate([transit.trajectory, approach.trajectory, lift.trajectory, transport.trajectory])
+        return done(True, "ok", traj, q_drop)
+    finally:
+        clear()

@@ -282,3 +282,65 @@ def _arm_spheres(diagram, robot) -> ArmSpheres:
             centers.append(np.array(c))
             radii.append(np.array(r))
     return ArmSpheres(names, centers, radii)
+
+
+def cloud_columns(points_W: np.ndarray, cell: float = 0.03, floor_z: float = 0.0, min_points: int = 3,
+                  margin: float = 0.0, name: str = "cloud") -> list[BoxObstacle]:
+    """Obstacle boxes from an observed cloud (N, 3) in W: a height map on a `cell` [m] grid, each occupied
+    cell a column from `floor_z` up to its highest point (+ margin). The space under a seen surface is
+    taken as occupied, which is what a single camera can tell. Cells with fewer than `min_points` points
+    are ignored (noise). Neighbouring cells in a grid row with similar heights (2 cm) are merged."""
+    points_W = np.asarray(points_W, dtype=float).reshape(-1, 3)
+    points_W = points_W[points_W[:, 2] > floor_z]
+    if len(points_W) == 0:
+        return []
+    ij = np.floor(points_W[:, :2] / cell).astype(np.int64)
+    keys, inverse, counts = np.unique(ij, axis=0, return_inverse=True, return_counts=True)
+    top = np.full(len(keys), -np.inf)
+    np.maximum.at(top, inverse.reshape(-1), points_W[:, 2])
+    keep = counts >= min_points
+    keys, top = keys[keep], top[keep] + margin
+    boxes: list[BoxObstacle] = []
+    order = np.lexsort((keys[:, 1], keys[:, 0]))
+    run = []
+
+    def flush():
+        if not run:
+            return
+        i0, j0, j1 = run[0][0], run[0][1], run[-1][1]
+        z = max(r[2] for r in run)
+        center = [(i0 + 0.5) * cell, (j0 + j1 + 1) * 0.5 * cell, (floor_z + z) / 2]
+        boxes.append(BoxObstacle(f"{name}_{len(boxes)}", RigidTransform(center),
+                                 (cell, (j1 - j0 + 1) * cell, max(z - floor_z, 1e-3))))
+        run.clear()
+
+    for k in order:
+        i, j, z = int(keys[k, 0]), int(keys[k, 1]), float(top[k])
+        if run and (i != run[-1][0] or j != run[-1][1] + 1 or abs(z - run[0][2]) > 0.02):
+            flush()
+        run.append((i, j, z))
+    flush()
+    return boxes
+
+
+def voxel_downsample(points: np.ndarray, voxel: float, labels: np.ndarray | None = None):
+    """One point (the first) per `voxel` [m] cube; returns (points, labels)."""
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    if len(points) == 0:
+        return points, labels
+    keys = np.floor(points / voxel).astype(np.int64)
+    _, index = np.unique(keys, axis=0, return_index=True)
+    index = np.sort(index)
+    return points[index], (None if labels is None else np.asarray(labels)[index])
+
+
+def segment_columns(points_W: np.ndarray, segments: np.ndarray | None, cell: float = 0.03,
+                    floor_z: float = 0.0, min_points: int = 3) -> dict[int, list[BoxObstacle]]:
+    """`cloud_columns` per segment label ({label: boxes}; one group, label -1, without labels), so that a
+    planner can drop the grasped object's columns once it is in the hand."""
+    points_W = np.asarray(points_W, dtype=float).reshape(-1, 3)
+    if segments is None:
+        return {-1: cloud_columns(points_W, cell, floor_z, min_points, name="cloud")}
+    segments = np.asarray(segments).reshape(-1)
+    return {int(s): cloud_columns(points_W[segments == s], cell, floor_z, min_points, name=f"cloud{int(s)}")
+            for s in np.unique(segments)}
