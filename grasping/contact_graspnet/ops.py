@@ -25,7 +25,8 @@ _TORCH_CHUNK_ELEMENTS = 1 << 24
 _KNN_BLOCK = 256
 """Queries per task of the CPU nearest-neighbour search."""
 
-_POOL: ThreadPoolExecutor | None = None
+_POOL: tuple[int, ThreadPoolExecutor] | None = None
+"""(size, pool) of the shared single-threaded worker threads."""
 _POOL_LOCK = threading.Lock()
 
 
@@ -62,11 +63,17 @@ def parallel_map(fn: Callable[[Any], Any], items: Sequence[Any], workers: int) -
         with torch.inference_mode(inference), torch.set_grad_enabled(grad and not inference):
             return fn(x)
 
+    caller_threads = torch.get_num_threads()
     with _POOL_LOCK:
-        if _POOL is None or _POOL._max_workers != workers:
-            _POOL = ThreadPoolExecutor(workers, thread_name_prefix="grasping-ops",
-                                       initializer=torch.set_num_threads, initargs=(1,))
-        return list(_POOL.map(run, items))
+        if _POOL is None or _POOL[0] != workers:
+            if _POOL is not None:
+                _POOL[1].shutdown(wait=False)
+            _POOL = (workers, ThreadPoolExecutor(workers, thread_name_prefix="grasping-ops",
+                                                 initializer=torch.set_num_threads, initargs=(1,)))
+        try:
+            return list(_POOL[1].map(run, items))
+        finally:   # a starting worker's set_num_threads(1) also changes process-wide defaults: restore them
+            torch.set_num_threads(caller_threads)
 
 
 def farthest_point_sample(points: Tensor, n_samples: int) -> Tensor:
