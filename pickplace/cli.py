@@ -1,4 +1,9 @@
-"""Command line: `pickplace run SCENARIO.yaml [--duration S] [--meshcat] [--record FILE.html]`."""
+"""Command line.
+
+  pickplace run SCENARIO.yaml [--duration S] [--meshcat] [--record FILE.html]
+  pickplace experiment EXPERIMENT.yaml --generator contact_graspnet|antipodal [--workers N]
+                       [--executor local|ray] [--record DIR] [--out DIR]
+"""
 from __future__ import annotations
 
 import argparse
@@ -36,6 +41,46 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _experiment(args: argparse.Namespace) -> int:
+    import csv
+    import subprocess
+
+    from pickplace.experiment import load_experiment, read_results, run_experiment, summarize
+    from pickplace.report import write_report
+
+    config, scenes = load_experiment(args.experiment)
+    out_root = args.out
+    summaries, rows, walls = {}, {}, {}
+    targets = {p.stem: load_scenario(p).targets for p in scenes}
+    for generator in args.generator:
+        out_dir = out_root / generator
+        t0 = time.perf_counter()
+        record_dir = args.record / generator if args.record else None
+        if record_dir:
+            record_dir.mkdir(parents=True, exist_ok=True)
+        rows[generator] = run_experiment(args.experiment, generator, out_dir, workers=args.workers,
+                                         executor=args.executor, record_dir=record_dir)
+        walls[generator] = time.perf_counter() - t0
+        (out_dir / "wall_time.json").write_text(f'{{"seconds": {walls[generator]:.1f}, "workers": {args.workers}}}\n')
+        summaries[generator] = summarize(rows[generator], targets)
+        t = summaries[generator]["total"]
+        print(f"{generator}: success {100 * t['success_rate']:.1f} % ({t['success']}/{t['targets']}), first attempt "
+              f"{100 * t['first_attempt_rate']:.1f} %, {t['attempts']} attempts, {walls[generator] / 60:.1f} min")
+    # Report every generator that has results in the output folder, not only this run's.
+    for d in sorted(p for p in out_root.iterdir() if (p / "attempts.jsonl").is_file()):
+        if d.name not in summaries:
+            rows[d.name] = read_results(d / "attempts.jsonl")
+            summaries[d.name] = summarize(rows[d.name], targets)
+    visible = {}
+    scenes_csv = Path(args.experiment).resolve().parent / "scenes.csv"
+    if scenes_csv.is_file():
+        visible = {(r["scene"], r["target"]): float(r["visible_fraction"]) for r in csv.DictReader(open(scenes_csv))}
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    report = write_report(out_root, summaries, rows, visible, walls, commit)
+    print(f"report: {report}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="pickplace", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
@@ -49,6 +94,15 @@ def main(argv: list[str] | None = None) -> int:
                      help="write a self-contained Meshcat HTML playback")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_run)
+    exp = sub.add_parser("experiment", help="the two-attempt pick experiment over a list of scenes")
+    exp.add_argument("experiment", type=Path, help="experiment YAML file (scenarios/experiment.yaml)")
+    exp.add_argument("--generator", nargs="+", choices=["contact_graspnet", "antipodal"],
+                     default=["contact_graspnet", "antipodal"], help="grasp generators to run, one after the other")
+    exp.add_argument("--workers", type=int, default=1, help="scenes simulated in parallel")
+    exp.add_argument("--executor", choices=["local", "serial", "ray"], default="local")
+    exp.add_argument("--record", type=Path, default=None, metavar="DIR", help="Meshcat HTML playback per scene")
+    exp.add_argument("--out", type=Path, default=Path("results"), help="results folder (resumes what is there)")
+    exp.set_defaults(func=_experiment)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")

@@ -11,7 +11,6 @@ that remain, at the poses where the previous attempt left them, so an attempt is
 pure function of (scene, poses, target, seed). Each attempt appends one line to a
 JSONL file, including the object poses it left behind; rerunning resumes from there.
 """
-from __future__ import annotations
 
 import json
 import logging

@@ -1,0 +1,117 @@
+"""The experiment report: the paper's table (success, first attempt, attempts), per-scene
+breakdown, failure causes, timings, PNG plots; next to each other for every generator run."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+PAPER = {"Contact-GraspNet (paper, real robot)": (90.20, 84.31, 59),
+         "6-DOF GraspNet + CollisionNet (paper)": (80.39, 68.63, 67)}
+
+
+def _plots(summaries: dict[str, dict], rows: dict[str, list[dict]], out_dir: Path) -> list[str]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = []
+    generators = list(summaries)
+    scenes = list(next(iter(summaries.values()))["scenes"])
+    fig, ax = plt.subplots(figsize=(9, 3.5))
+    width = 0.8 / max(1, len(generators))
+    for k, g in enumerate(generators):
+        rates = [100 * summaries[g]["scenes"][s]["success_rate"] for s in scenes]
+        ax.bar(np.arange(len(scenes)) + k * width, rates, width, label=g)
+    ax.set_xticks(np.arange(len(scenes)) + width * (len(generators) - 1) / 2, [s.replace("scene_", "") for s in scenes])
+    ax.set_xlabel("scene")
+    ax.set_ylabel("targets picked [%]")
+    ax.set_ylim(0, 105)
+    ax.legend(loc="lower right")
+    ax.set_title("Success per scene (within two attempts)")
+    fig.tight_layout()
+    fig.savefig(out_dir / "success_per_scene.png", dpi=120)
+    plt.close(fig)
+    files.append("success_per_scene.png")
+
+    causes = sorted({c for g in generators for c in summaries[g]["total"]["failure_causes"]})
+    if causes:
+        fig, ax = plt.subplots(figsize=(9, 3.5))
+        for k, g in enumerate(generators):
+            counts = [summaries[g]["total"]["failure_causes"].get(c, 0) for c in causes]
+            ax.barh(np.arange(len(causes)) + k * width, counts, width, label=g)
+        ax.set_yticks(np.arange(len(causes)) + width * (len(generators) - 1) / 2, causes)
+        ax.set_xlabel("failed attempts")
+        ax.legend(loc="lower right")
+        ax.set_title("Failure causes")
+        fig.tight_layout()
+        fig.savefig(out_dir / "failure_causes.png", dpi=120)
+        plt.close(fig)
+        files.append("failure_causes.png")
+
+    stages = ["perceive", "generate", "filter", "plan"]
+    fig, ax = plt.subplots(figsize=(9, 3.0))
+    for k, g in enumerate(generators):
+        medians = [np.median([r["record"]["timings"].get(s, np.nan) for r in rows[g]] or [np.nan]) for s in stages]
+        ax.bar(np.arange(len(stages)) + k * width, medians, width, label=g)
+    ax.set_xticks(np.arange(len(stages)) + width * (len(generators) - 1) / 2, stages)
+    ax.set_ylabel("median wall time per attempt [s]")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out_dir / "stage_times.png", dpi=120)
+    plt.close(fig)
+    files.append("stage_times.png")
+    return files
+
+
+def write_report(results_dir: Path, summaries: dict[str, dict], rows: dict[str, list[dict]],
+                 visible: dict[tuple[str, str], float] | None = None, wall_times: dict[str, float] | None = None,
+                 commit: str = "") -> Path:
+    """Writes results_dir/report.md, summary.json and the plots; returns the report path."""
+    results_dir = Path(results_dir)
+    results_dir.mkdir(parents=True, exist_ok=True)
+    (results_dir / "summary.json").write_text(json.dumps(summaries, indent=1) + "\n")
+    plots = _plots(summaries, rows, results_dir)
+    lines = ["# Cluttered-table pick experiment", ""]
+    if commit:
+        lines += [f"Commit `{commit}`; all generators below ran on the same scenes, seeds and protocol.", ""]
+    lines += ["| method | success | first attempt | attempts | targets |", "|---|---|---|---|---|"]
+    for g, s in summaries.items():
+        t = s["total"]
+        lines.append(f"| {g} (this run) | {100 * t['success_rate']:.2f} % ({t['success']}) | "
+                     f"{100 * t['first_attempt_rate']:.2f} % ({t['first_attempt']}) | {t['attempts']} | {t['targets']} |")
+    for name, (success, first, attempts) in PAPER.items():
+        lines.append(f"| {name} | {success:.2f} % | {first:.2f} % | {attempts} | 51 |")
+    lines.append("")
+    if wall_times:
+        lines += ["Wall time of the full experiment: " + ", ".join(f"{g} {t / 60:.1f} min" for g, t in wall_times.items()),
+                  ""]
+    lines += ["## Per scene", "", "| scene | " + " | ".join(f"{g}: picked / targets (attempts)" for g in summaries) + " |",
+              "|---|" + "---|" * len(summaries)]
+    for scene in next(iter(summaries.values()))["scenes"]:
+        cells = [f"{s['scenes'][scene]['success']} / {s['scenes'][scene]['targets']} ({s['scenes'][scene]['attempts']})"
+                 for s in summaries.values()]
+        lines.append(f"| {scene} | " + " | ".join(cells) + " |")
+    lines += ["", "## Failure causes", ""]
+    for g, s in summaries.items():
+        causes = s["total"]["failure_causes"]
+        lines.append(f"- {g}: " + (", ".join(f"{c} {n}" for c, n in sorted(causes.items(), key=lambda x: -x[1]))
+                                   or "none"))
+    lines += ["", "Causes: `no_grasp_on_target` (the generator proposed nothing on the target), `none_feasible` "
+              "(every grasp rejected by IK / collision filtering), `planning_failed`, `missed` (the hand closed "
+              "on nothing or lost the object while lifting), `dropped` (held after the lift, not in the bin), "
+              "`knocked_object_off_table`, `target_not_visible`, `timeout`.", ""]
+    lines += [f"![{p}]({p})" for p in plots]
+    if visible:
+        lines += ["", "## Attempts", "", "| scene | target | visible | " + " | ".join(summaries) + " |",
+                  "|---|---|---|" + "---|" * len(summaries)]
+        for (scene, target), fraction in visible.items():
+            cells = []
+            for g in summaries:
+                tries = [r for r in rows[g] if r["scene"] == scene and r["target"] == target]
+                cells.append(", ".join("ok" if r["success"] else r["cause"] for r in tries) or "-")
+            lines.append(f"| {scene} | {target} | {fraction:.2f} | " + " | ".join(cells) + " |")
+    path = results_dir / "report.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path

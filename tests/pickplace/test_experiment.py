@@ -1,0 +1,94 @@
+"""The experiment pipeline on the smoke scene (1 scene, 2 targets) with the antipodal baseline."""
+import json
+
+import numpy as np
+import pytest
+
+from pickplace.experiment import (initial_poses, load_experiment, read_results, run_attempt, run_experiment,
+                                  summarize)
+from pickplace.report import write_report
+from pickplace.scenario import ScenarioError, load_scenario
+from pickplace.sequencer import make_grasp_generator
+
+CAUSES = {"success", "no_grasp_on_target", "none_feasible", "planning_failed", "missed", "dropped",
+          "knocked_object_off_table", "target_not_visible", "timeout"}
+
+
+@pytest.fixture(scope="module")
+def smoke_run(repo, tmp_path_factory):
+    out = tmp_path_factory.mktemp("results") / "antipodal"
+    rows = run_experiment(repo / "scenarios" / "experiment_smoke.yaml", "antipodal", out, executor="serial")
+    return out, rows
+
+
+def test_protocol_and_results_file(smoke_run):
+    out, rows = smoke_run
+    lines = (out / "attempts.jsonl").read_text().splitlines()
+    assert [json.loads(x) for x in lines] == rows
+    targets = ["tomato_soup_can", "sugar_box"]
+    assert {r["target"] for r in rows} == set(targets)
+    for target in targets:
+        tries = [r for r in rows if r["target"] == target]
+        assert 1 <= len(tries) <= 2
+        assert [r["attempt"] for r in tries] == list(range(1, len(tries) + 1))
+        assert all(not r["success"] for r in tries[:-1])  # a success ends the target's attempts
+        assert all(r["cause"] in CAUSES for r in tries)
+    for r in rows:
+        assert r["success"] == (r["cause"] == "success")
+        assert r["target"] not in r["poses_after"] or not r["success"]  # a picked object left the table
+        assert r["record"]["timings"]["perceive"] > 0
+
+
+def test_first_target_is_picked(smoke_run):
+    """The soup can stands alone, seen well: the baseline picks it on the first attempt."""
+    _, rows = smoke_run
+    first = rows[0]
+    assert first["target"] == "tomato_soup_can" and first["attempt"] == 1
+    assert first["success"], first["cause"]
+    assert first["record"]["hand_width_after_lift"] == pytest.approx(0.067, abs=0.008)  # the can's diameter
+
+
+def test_resume_adds_nothing(smoke_run, repo):
+    out, rows = smoke_run
+    again = run_experiment(repo / "scenarios" / "experiment_smoke.yaml", "antipodal", out, executor="serial")
+    assert again == rows
+    assert len((out / "attempts.jsonl").read_text().splitlines()) == len(rows)
+
+
+def test_summary_and_report(smoke_run, repo):
+    out, rows = smoke_run
+    summary = summarize(rows, {"smoke": ["tomato_soup_can", "sugar_box"]})
+    total = summary["total"]
+    assert total["targets"] == 2 and total["attempts"] == len(rows)
+    assert total["success"] == sum(r["success"] for r in rows)
+    assert total["success_rate"] == pytest.approx(total["success"] / 2)
+    assert total["first_attempt"] <= total["success"]
+    assert sum(total["failure_causes"].values()) == len(rows) - total["success"]
+    report = write_report(out.parent, {"antipodal": summary}, {"antipodal": rows})
+    text = report.read_text()
+    assert "| antipodal (this run) |" in text and "90.20 %" in text
+    for png in ("success_per_scene.png", "stage_times.png"):
+        assert (out.parent / png).stat().st_size > 5000
+
+
+def test_same_seed_same_outcome(repo):
+    scenario = load_scenario(repo / "scenarios" / "smoke.yaml")
+    generate = make_grasp_generator(scenario.grasp_generator, "antipodal")
+    results = [run_attempt(scenario, "smoke", initial_poses(scenario), "tomato_soup_can", 1, generate, seed=3,
+                           max_time=30.0) for _ in range(2)]
+    a, b = (r.to_json() for r in results)
+    assert a["cause"] == b["cause"]
+    np.testing.assert_allclose(a["record"]["grasp"]["X_WG"], b["record"]["grasp"]["X_WG"], atol=1e-4)
+    for name in a["poses_after"]:
+        np.testing.assert_allclose(a["poses_after"][name], b["poses_after"][name], atol=1e-4)
+
+
+def test_bad_experiment_file(tmp_path):
+    path = tmp_path / "e.yaml"
+    path.write_text("scenes: [nope.yaml]\n")
+    with pytest.raises(ScenarioError, match=r"scenes\[0\]: file not found"):
+        load_experiment(path)
+    path.write_text("scenes: [nope.yaml]\nmax_attempt: 2\n")
+    with pytest.raises(ScenarioError, match=r"max_attempt: unknown key \(did you mean 'max_attempts'"):
+        load_experiment(path)
+    assert read_results(tmp_path / "missing.jsonl") == []
