@@ -264,7 +264,7 @@ def _solve_kto(scene: PlanningScene, q_start, q_goal, config: PlannerConfig, gue
         options.SetOption(solver.id(), "Major iterations limit", config.max_major_iterations)
         options.SetOption(solver.id(), "Iterations limit", config.max_minor_iterations)
         options.SetOption(solver.id(), "Major feasibility tolerance", 1e-5)
-        options.SetOption(solver.id(), "Major optimality tolerance", 1e-3)
+        options.SetOption(solver.id(), "Major optimality tolerance", config.optimality_tolerance)
         label = f"kto round {round_} ({len(constrained_s)} distance constraints)"
         try:
             result = solver.Solve(prog, None, options)
@@ -425,10 +425,10 @@ def plan_joint_motion(scene: PlanningScene, q_start, q_goal, config: PlannerConf
         rng = np.random.default_rng(seed)
         mid = 0.5 * (q_start + q_goal) + rng.normal(0, 0.4, len(q_start))
         guesses.append(("kto_retry", [q_start, np.clip(mid, scene.q_lower, scene.q_upper), q_goal]))
-    # Time budget: the first guess may use 40 % of the limit, the second half of what is left, so that the
-    # sampling-based fallback always gets a share.
+    # Time budget: the first guess may use 40 % of the limit, the second half of what is left (each at most
+    # kto_attempt_time), so that the sampling-based fallback always gets a share.
     for (method, waypoints), share in zip(guesses, (0.4, 0.5)):
-        attempt_deadline = _Deadline(share * deadline.left)
+        attempt_deadline = _Deadline(min(share * deadline.left, config.kto_attempt_time))
         traj, val = _solve_kto(scene, q_start, q_goal, config, waypoints, attempt_deadline, attempts, end_relief)
         if traj is not None:
             timings["kto"] = time.perf_counter() - t0
@@ -460,7 +460,8 @@ def plan_joint_motion(scene: PlanningScene, q_start, q_goal, config: PlannerConf
     attempts.append(f"rrt_connect: {len(path)} waypoints after shortcutting")
     t0 = time.perf_counter()
     if not deadline.expired:
-        traj, val = _solve_kto(scene, q_start, q_goal, config, path, deadline, attempts, end_relief)
+        traj, val = _solve_kto(scene, q_start, q_goal, config, path,
+                               _Deadline(min(deadline.left, config.kto_attempt_time)), attempts, end_relief)
         if traj is not None:
             timings["kto_from_rrt"] = time.perf_counter() - t0
             timings["total"] = time.perf_counter() - t_start

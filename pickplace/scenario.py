@@ -162,12 +162,14 @@ class PlannerConfig:
     # -- Free-space motions: KinematicTrajectoryOptimization (B-spline) with SNOPT.
     num_control_points: int = 10
     spline_order: int = 4
-    collision_samples: int = 16  # s values with a distance constraint in the first constrained solve
+    collision_samples: int = 10  # s values with a distance constraint in the first constrained solve
     collision_margin: float = 0.005  # [m] optimised for min_clearance + this
-    influence_distance: float = 0.03  # [m] beyond the bound: pairs farther than this are ignored
+    influence_distance: float = 0.01  # [m] beyond the bound: pairs farther than this are ignored
     max_refinements: int = 4  # re-solves with constraints added where the dense check failed
     max_major_iterations: int = 200  # SNOPT major iterations per solve
     max_minor_iterations: int = 3000  # SNOPT total minor iterations per solve (bounds infeasible solves)
+    optimality_tolerance: float = 1e-2  # SNOPT major optimality tolerance (feasibility: 1e-5)
+    kto_attempt_time: float = 1.0  # [s] at most per initial guess, before the next guess / the RRT
     velocity_scale: float = 1.0  # fraction of the URDF velocity limits used
     acceleration_scale: float = 1.0  # fraction of the URDF (drake:acceleration) limits used
     max_duration: float = 10.0  # [s] of one free-space motion

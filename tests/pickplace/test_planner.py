@@ -249,3 +249,85 @@ def test_station_tracks_a_planned_pregrasp_to_1cm(demo_path):
     X_hand = plant.EvalBodyPoseInWorld(plant_context, plant.GetBodyByName("panda_hand"))
     assert np.linalg.norm(X_hand.translation() - X_pre.translation()) < 0.01
     assert (X_hand.rotation().inverse() @ X_pre.rotation()).ToAngleAxis().angle() < 0.05
+
+
+# ------------------------------------------------------------------------------------------------
+# The observed scene as obstacles: columns per segment, the held object on the hand.
+
+
+def _box_points(center, size, n, rng):
+    half = np.asarray(size) / 2
+    return np.asarray(center) + rng.uniform(-1, 1, (n, 3)) * half
+
+
+def test_cloud_columns_cover_every_point():
+    from pickplace.planning_scene import cloud_columns, segment_columns
+    rng = np.random.default_rng(0)
+    a = _box_points([0.5, 0.0, 0.05], [0.06, 0.06, 0.1], 2000, rng)
+    b = _box_points([0.6, 0.15, 0.02], [0.1, 0.04, 0.04], 2000, rng)
+    points = np.vstack([a, b])
+    columns = cloud_columns(points, cell=0.03)
+    assert 0 < len(columns) < 40
+    covered = np.zeros(len(points), bool)
+    for box in columns:
+        X = box.X_WO
+        covered |= np.all(np.abs(points - X.translation()) <= np.asarray(box.size) / 2 + 1e-9, axis=1)
+    assert covered.mean() > 0.99  # cells with < 3 points are noise by design
+    groups = segment_columns(points, np.r_[np.zeros(2000, int), np.ones(2000, int)])
+    assert set(groups) == {0, 1} and all(groups.values())
+
+
+def test_held_object_box_contains_the_object():
+    from pickplace.planner import held_object_box
+    rng = np.random.default_rng(1)
+    X = np.eye(4)
+    X[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    X[:3, 3] = [0.5, 0.0, 0.07 + BASELINE_DEPTH]
+    obj = _box_points([0.5, 0.0, 0.05], [0.05, 0.05, 0.1], 500, rng)
+    size, X_GO = held_object_box(obj, X, margin=0.005)
+    p_G = (obj - X[:3, 3]) @ X[:3, :3]
+    assert np.all(np.abs(p_G - X_GO.translation()) <= np.asarray(size) / 2)
+    np.testing.assert_allclose(size, [0.06, 0.06, 0.11], atol=2e-3)
+
+
+def test_pick_keeps_1cm_from_the_observed_neighbours():
+    from grasping.types import GraspSet
+    from pickplace.planner import held_object_box
+    from pickplace.planning_scene import segment_columns
+    rng = np.random.default_rng(2)
+    target = _box_points([0.5, 0.0, 0.05], [0.05, 0.05, 0.10], 3000, rng)
+    tower = _box_points([0.5, 0.16, 0.125], [0.08, 0.08, 0.25], 3000, rng)  # a tall neighbour in the way
+    points = np.vstack([target, tower])
+    segments = np.r_[np.full(3000, 1), np.full(3000, 2)]
+    scene = make_planning_scene()
+    q_start = solve_ik(scene, RigidTransform(DOWN, [0.5, 0.42, 0.15]), [scene.q_nominal]).q
+    X = np.eye(4)
+    X[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    X[:3, 3] = [0.5, 0.0, 0.075 + BASELINE_DEPTH]
+    grasps = GraspSet(X[None], [0.05], [1.0], X[None, :3, 3], [1], "W")
+    grasp = filter_grasps(scene, grasps, q_start, points, segments=segments).best
+    assert grasp is not None
+    columns = segment_columns(points, segments)
+    held = held_object_box(target, grasp.X_WG)
+    plan = plan_pick(scene, q_start, grasp, cloud_obstacles=columns, held_box=held)
+    assert plan.success, plan.reason
+    assert not any(scene.checker.GetAllAddedCollisionShapes().values())  # the checker is left as it was
+    # The joint-space straight line to the pre-grasp would go through the tower.
+    scene.set_extra_obstacles(columns[2], "check")
+    assert min(scene.clearance(q_start + u * (grasp.q_pregrasp - q_start)) for u in np.linspace(0, 1, 41)) < 0
+    scene.checker.RemoveAllAddedCollisionShapes()
+    # Re-check independently: transit against both objects' columns, transport against the tower's with
+    # the object in the hand; 1 cm everywhere except where an end itself is closer.
+    for name, groups, with_held in (("transit", (1, 2), False), ("transport", (2,), True)):
+        for g in groups:
+            scene.set_extra_obstacles(columns[g], f"check{g}")
+        if with_held:
+            scene.attach_box_to_hand(*held, group="check_held")
+        traj = plan.segments[name].trajectory
+        ts, Q = fine_samples(scene, traj)
+        d = np.array([scene.clearance(q) for q in Q.T])
+        s = (ts - ts[0]) / (ts[-1] - ts[0])
+        inner = (s > 0.1) & (s < 0.9)
+        assert d[inner].min() >= 0.01, (name, d[inner].min())
+        assert d.min() >= min(0.01, d[0], d[-1]) - 1e-3 - 1e-6, (name, d.min())
+        scene.checker.RemoveAllAddedCollisionShapes()
