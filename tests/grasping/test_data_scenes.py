@@ -1,0 +1,121 @@
+"""Scenes, rendering and labels: 8-12 objects resting apart on the table, scene-collision-free grasps, views
+with the station camera's intrinsics and noise, per-point labels within the 5 mm contact radius."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from grasping import gripper
+from grasping.data import raycast, render
+from grasping.data import scenes as S
+from grasping.data.annotate import MeshQuery
+from grasping.data.tiny import make_tiny_dataset
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    root = tmp_path_factory.mktemp("tiny")
+    out = make_tiny_dataset(root / "ds", root / "cache", n_objects=12, n_scenes=1, n_views=2, n_store=4096)
+    return out, root / "cache"
+
+
+def test_camera_is_the_station_camera():
+    text = (REPO / "scenarios" / "demo.yaml").read_text()
+    cam = yaml.safe_load(text.replace("!FocalLength", "").replace("!Rpy", ""))["cameras"][0]
+    c, cfg = render.STATION_CAMERA, cam["config"]
+    assert (c.width, c.height, c.cx, c.cy, c.z_near, c.z_far) == (cfg["width"], cfg["height"], cfg["center_x"],
+                                                                  cfg["center_y"], cfg["z_near"], cfg["z_far"])
+    assert (c.fx, c.fy) == (cfg["focal"]["x"], cfg["focal"]["y"])
+    assert (c.depth_noise_sigma, c.depth_noise_clip) == (cam["depth_noise"]["sigma"], cam["depth_noise"]["clip"])
+
+
+def test_views_follow_the_paper_ranges():
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        X = render.sample_view(rng, np.zeros(3))
+        eye = X[:3, 3]
+        assert 0.9 - 1e-9 <= np.linalg.norm(eye) <= 1.3 + 1e-9
+        assert 30 - 1e-6 <= np.degrees(np.arcsin(eye[2] / np.linalg.norm(eye))) <= 90 + 1e-6
+        assert np.allclose(X[:3, 2], -eye / np.linalg.norm(eye))  # looks at the target
+
+
+def test_rasteriser_matches_ray_casting(tiny):
+    _, cache = tiny
+    pool = S.dataset_pool("train", 12, cache)
+    scene = S.sample_scene(pool, np.random.default_rng(3), cache)
+    tris_W, labels = S.scene_triangles(scene)
+    X_WC = render.look_at([0.6, 0.3, 0.8], [0, 0, 0])
+    X_CW = np.linalg.inv(X_WC)
+    tris_C = tris_W @ X_CW[:3, :3].T + X_CW[:3, 3]
+    depth, label = render.rasterize(tris_C, labels)
+    cam = render.STATION_CAMERA
+    rng = np.random.default_rng(0)
+    u, v = rng.integers(0, cam.width, 400), rng.integers(0, cam.height, 400)
+    rays = np.stack([(u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, np.ones(400)], 1)
+    t, f = raycast.first_hits(tris_C, np.zeros((400, 3)), rays / np.linalg.norm(rays, axis=1, keepdims=True))
+    z_ray = np.where(f >= 0, t / np.linalg.norm(rays, axis=1), np.inf)
+    z_img = depth[v, u]
+    both = np.isfinite(z_ray) & np.isfinite(z_img)
+    assert np.mean(np.isfinite(z_ray) == np.isfinite(z_img)) > 0.99
+    assert np.mean(np.abs(z_ray[both] - z_img[both]) < 1e-6) > 0.99
+    assert np.mean(labels[f[both]] == label[v, u][both]) > 0.99
+
+
+def test_scene_objects_rest_apart_and_grasps_are_free(tiny):
+    _, cache = tiny
+    pool = S.dataset_pool("train", 12, cache)
+    scene = S.sample_scene(pool, np.random.default_rng(1), cache)
+    assert 8 <= len(scene.object_ids) <= 12 and len(set(scene.object_ids)) == len(scene.object_ids)
+    feet = []
+    for oid, X in zip(scene.object_ids, scene.X_WO):
+        v = S._object_data(oid)[0].mesh.vertices @ X[:3, :3].T + X[:3, 3]
+        assert abs(v[:, 2].min()) < 1e-6
+        assert np.all(np.abs(v[:, :2]) <= S.PLACEMENT_HALF + 1e-6)
+        feet.append(S._footprint(v))
+    for i in range(len(feet)):
+        for j in range(i):
+            assert not S._polygons_overlap(feet[i], feet[j], gap=0.0)
+    assert len(scene.X_WG) > 100
+    queries = [MeshQuery.from_parts(S._object_data(o)[0].parts, seed=9, spacing=0.003, transform=X)
+               for o, X in zip(scene.object_ids, scene.X_WO)]
+    rng = np.random.default_rng(0)
+    for g in rng.choice(len(scene.X_WG), 40, replace=False):
+        X, opening = scene.X_WG[g], float(scene.openings[g])
+        corners = [b.center + s * b.size / 2 for b in gripper.hand_boxes(opening)
+                   for s in np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T]
+        assert (np.array(corners) @ X[:3, :3].T + X[:3, 3])[:, 2].min() >= 0.0, "above the table"
+        for k, q in enumerate(queries):
+            if k == scene.grasp_object[g]:
+                continue
+            local = (q.surface_points - X[:3, 3]) @ X[:3, :3]
+            assert not gripper.points_in_hand(local, opening, margin=-0.001).any(), "clear of other objects"
+
+
+def test_dataset_views_and_labels(tiny):
+    out, _ = tiny
+    data = S.load_scene(out / "scene_000000.npz")
+    assert data["points"].shape == (2, 4096, 3) and data["segments"].shape == (2, 4096)
+    contacts_W = data["grasp_contacts_W"].reshape(-1, 3).astype(float)
+    for v in range(2):
+        pts = data["points"][v].astype(float)
+        X_WC = data["X_WC"][v]
+        z = pts[:, 2]
+        assert np.all((z >= 0.2) & (z <= 2.5))
+        a, b = data["pos_offsets"][v], data["pos_offsets"][v + 1]
+        idx = data["pos_index"][a:b]
+        assert len(idx) > 10
+        pts_W = pts @ X_WC[:3, :3].T + X_WC[:3, 3]
+        d = np.linalg.norm(pts_W[:, None] - contacts_W[None], axis=-1).min(axis=1)
+        positive = np.zeros(len(pts), bool)
+        positive[idx] = True
+        assert np.all(d[positive] < 0.005 + 1e-6) and np.all(d[~positive] >= 0.005 - 1e-6)
+        # label grasps are re-anchored at their point: t = p + (w/2) b - d a, b = +-y
+        Xl, w = data["pos_X"][a:b].astype(float), data["pos_width"][a:b].astype(float)
+        b_dir, a_dir = Xl[:, :, 1], Xl[:, :, 2]
+        t = pts[idx] + w[:, None] / 2 * b_dir - gripper.BASELINE_DEPTH * a_dir
+        assert np.allclose(t, Xl[:, :, 3], atol=1e-5)
+        assert np.all(data["segments"][v][idx] > 0), "contacts lie on objects, not the table"

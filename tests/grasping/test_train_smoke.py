@@ -1,0 +1,69 @@
+"""Smoke test of the training script: a tiny network on one tiny scene; loss decreases, checkpoints load,
+an interrupted run resumes where it stopped."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from grasping import train as T
+from grasping.contact_graspnet.model import ContactGraspNet
+from grasping.data.tiny import make_tiny_dataset
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("smoke")
+    return make_tiny_dataset(root / "ds", root / "cache", n_objects=10, n_scenes=1, n_views=2, n_store=3000)
+
+
+def _config(out, data, iterations):
+    cfg = T.load_config(T.REPO / "grasping" / "configs" / "tiny.yaml", {"out": str(out)})
+    cfg["data"]["train"] = str(data)
+    cfg["optim"]["iterations"] = iterations
+    cfg["optim"]["decay_start"] = 1.0
+    cfg["log_every"] = 1
+    cfg["checkpoint_every"] = 5
+    return cfg
+
+
+def _losses(out):
+    return [float(r["total"]) for r in csv.DictReader(open(out / "log.csv")) if r["total"]]
+
+
+def test_loss_decreases_and_checkpoint_loads(dataset, tmp_path):
+    out = tmp_path / "run"
+    summary = T.train(_config(out, dataset, 40), progress=False)
+    assert summary["step"] == 40
+    losses = _losses(out)
+    assert len(losses) == 40 and np.mean(losses[-8:]) < 0.8 * np.mean(losses[:8])
+    net = ContactGraspNet.from_checkpoint(out / "checkpoint_last.pt")
+    assert net.config == T.model_config("tiny")
+    meta = torch.load(out / "checkpoint_last.pt", weights_only=True)["metadata"]
+    assert meta["step"] == 40 and meta["train_config"]["name"] == "tiny"
+    rows = [json.loads(line) for line in open(out / "log.jsonl")]
+    assert {"score", "add_s", "width", "total", "lr", "it_per_s"} <= set(rows[-1])
+
+
+def test_resume_continues_exactly(dataset, tmp_path):
+    straight = tmp_path / "straight"
+    T.train(_config(straight, dataset, 10), progress=False)
+    split = tmp_path / "split"
+    T.train(_config(split, dataset, 10), progress=False, max_steps=5)
+    assert T.loaded_step(split / "checkpoint_last.pt") == 5
+    T.train(_config(split, dataset, 10), progress=False)
+    a = torch.load(straight / "checkpoint_last.pt", weights_only=True)["state_dict"]
+    b = torch.load(split / "checkpoint_last.pt", weights_only=True)["state_dict"]
+    assert all(torch.allclose(a[k].float(), b[k].float(), atol=1e-5) for k in a)
+    assert _losses(split)[5:] == pytest.approx(_losses(straight)[5:], rel=1e-4)
+
+
+def test_model_presets_and_config_errors():
+    assert T.model_config("paper") == T.ContactGraspNetConfig()
+    assert T.model_config({"preset": "tiny", "head_dropout": 0.1}).head_dropout == 0.1
+    with pytest.raises(ValueError):
+        T.load_config(None, {"optimm": {}})
+    with pytest.raises(ValueError):
+        T.model_config({"preset": "huge"})
