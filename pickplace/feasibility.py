@@ -108,20 +108,23 @@ class SceneCloud:
             raise ValueError(f"segments: expected {len(points)} labels, got {len(seg)}")
         keep = np.all(np.isfinite(points), axis=1)
         if scene is not None:
+            keep &= points[:, 2] > scene.table_top_z + static_tolerance  # cheap, and most points go here
+            idx = np.flatnonzero(keep)
+            P = points[idx]
+            alive = np.ones(len(P), dtype=bool)
             for box in scene.static_boxes:
-                keep &= ~_points_in_box(points, box.X_WO, box.size / 2 + static_tolerance)
-            keep &= points[:, 2] > scene.table_top_z + static_tolerance
-            if q_robot is not None:
+                alive &= ~_points_in_box(P, box.X_WO, box.size / 2 + static_tolerance)
+            if q_robot is not None and alive.any():
                 centers, radii = scene.arm_sphere_centers_W(q_robot)
+                tree = cKDTree(P)
+                for c, r in zip(centers, radii):
+                    alive[tree.query_ball_point(c, r + robot_margin)] = False
                 X_WG = scene.X_WG(q_robot).GetAsMatrix4()
-                tree = cKDTree(points[keep]) if keep.any() else None
-                if tree is not None:
-                    idx = np.flatnonzero(keep)
-                    for c, r in zip(centers, radii):
-                        keep[idx[tree.query_ball_point(c, r + robot_margin)]] = False
-                    p_G = (points - X_WG[:3, 3]) @ X_WG[:3, :3]
-                    for box in hand_boxes(scene.opening):
-                        keep &= ~box.contains(p_G, robot_margin)
+                near = np.flatnonzero(alive)[np.linalg.norm(P[alive] - X_WG[:3, 3], axis=1) < 0.3]
+                p_G = (P[near] - X_WG[:3, 3]) @ X_WG[:3, :3]
+                for box in hand_boxes(scene.opening):
+                    alive[near[box.contains(p_G, robot_margin)]] = False
+            keep[idx[~alive]] = False
         points = points[keep]
         seg = None if seg is None else seg[keep]
         return cls(points, seg, cKDTree(points if len(points) else np.zeros((0, 3))))

@@ -683,30 +683,22 @@ def plan_pick(scene: PlanningScene, q_current, grasp: GraspCandidate, config: Pl
         return done(False, "grasp_not_feasible")
     q_current = np.asarray(q_current, float)
 
+    # Order of planning (not of execution): approach and lift first (they only need the filter's IK
+    # solutions and the static scene), then the transport with the other objects' columns and the held
+    # object, then the transit with the target's columns added: every obstacle shape is added once.
     try:
-        t0 = time.perf_counter()
-        for seg, group in groups.items():
-            scene.set_extra_obstacles(cloud_obstacles[seg], group)
-        timings["obstacles"] = time.perf_counter() - t0
-        transit = plan_joint_motion(scene, q_current, grasp.q_pregrasp, config, time_limit=deadline.left)
-        segments["transit"] = transit
-        timings["transit"] = transit.timings.get("total", 0.0)
-        if not transit.success:
-            return done(False, f"transit: {transit.reason}")
-        for group in groups.values():  # approach and lift: static scene only
-            scene.clear_extra_obstacles(group)
         approach = plan_cartesian_line(scene, grasp.q_pregrasp, grasp.X_WG, config, q_goal=grasp.q_grasp,
                                        cloud_check=cloud_check, time_limit=max(deadline.left, 0.0))
-        segments["approach"] = approach
         timings["approach"] = approach.timings.get("total", 0.0)
         if not approach.success:
+            segments["approach"] = approach
             return done(False, f"approach: {approach.reason}")
         q_grasp = approach.trajectory.value(approach.trajectory.end_time()).ravel()
         lift = plan_cartesian_line(scene, q_grasp, grasp.X_WG_lift, config, q_goal=grasp.q_lift,
                                    time_limit=max(deadline.left, 0.0))
-        segments["lift"] = lift
         timings["lift"] = lift.timings.get("total", 0.0)
         if not lift.success:
+            segments.update(approach=approach, lift=lift)
             return done(False, f"lift: {lift.reason}")
         q_lift = lift.trajectory.value(lift.trajectory.end_time()).ravel()
 
@@ -718,20 +710,32 @@ def plan_pick(scene: PlanningScene, q_current, grasp: GraspCandidate, config: Pl
                           orientation_tolerance=config.ik_orientation_tolerance)
             timings["drop_ik"] = time.perf_counter() - t0
             if not ik.success:
+                segments.update(approach=approach, lift=lift)
                 return done(False, "drop: ik_failed")
             q_drop = ik.q
         t0 = time.perf_counter()
         for seg, group in groups.items():
             if seg != grasp.segment_id:
                 scene.set_extra_obstacles(cloud_obstacles[seg], group)
-        timings["obstacles"] += time.perf_counter() - t0
+        timings["obstacles"] = time.perf_counter() - t0
         if held_box is not None:
             scene.attach_box_to_hand(*held_box, group="held")
         transport = plan_joint_motion(scene, q_lift, q_drop, config, time_limit=max(deadline.left, 0.0))
-        segments["transport"] = transport
         timings["transport"] = transport.timings.get("total", 0.0)
         if not transport.success:
+            segments.update(approach=approach, lift=lift, transport=transport)
             return done(False, f"transport: {transport.reason}")
+
+        scene.checker.RemoveAllAddedCollisionShapes("held")
+        t0 = time.perf_counter()
+        if grasp.segment_id in groups:
+            scene.set_extra_obstacles(cloud_obstacles[grasp.segment_id], groups[grasp.segment_id])
+        timings["obstacles"] += time.perf_counter() - t0
+        transit = plan_joint_motion(scene, q_current, grasp.q_pregrasp, config, time_limit=max(deadline.left, 0.0))
+        timings["transit"] = transit.timings.get("total", 0.0)
+        segments.update(transit=transit, approach=approach, lift=lift, transport=transport)
+        if not transit.success:
+            return done(False, f"transit: {transit.reason}")
         traj = concatenate([transit.trajectory, approach.trajectory, lift.trajectory, transport.trajectory])
         return done(True, "ok", traj, q_drop)
     finally:

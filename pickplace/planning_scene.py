@@ -289,7 +289,8 @@ def cloud_columns(points_W: np.ndarray, cell: float = 0.03, floor_z: float = 0.0
     """Obstacle boxes from an observed cloud (N, 3) in W: a height map on a `cell` [m] grid, each occupied
     cell a column from `floor_z` up to its highest point (+ margin). The space under a seen surface is
     taken as occupied, which is what a single camera can tell. Cells with fewer than `min_points` points
-    are ignored (noise). Neighbouring cells in a grid row with similar heights (2 cm) are merged."""
+    are ignored (noise). Neighbouring cells with similar heights (2 cm) are merged into rectangles (runs
+    along y, stacked along x), each as tall as its highest cell."""
     points_W = np.asarray(points_W, dtype=float).reshape(-1, 3)
     points_W = points_W[points_W[:, 2] > floor_z]
     if len(points_W) == 0:
@@ -300,26 +301,30 @@ def cloud_columns(points_W: np.ndarray, cell: float = 0.03, floor_z: float = 0.0
     np.maximum.at(top, inverse.reshape(-1), points_W[:, 2])
     keep = counts >= min_points
     keys, top = keys[keep], top[keep] + margin
-    boxes: list[BoxObstacle] = []
+    # Runs of cells along j (same i, heights within 2 cm), then runs stacked along i with the same j span.
+    runs: list[list] = []  # [i0, i1, j0, j1, z]
     order = np.lexsort((keys[:, 1], keys[:, 0]))
-    run = []
-
-    def flush():
-        if not run:
-            return
-        i0, j0, j1 = run[0][0], run[0][1], run[-1][1]
-        z = max(r[2] for r in run)
-        center = [(i0 + 0.5) * cell, (j0 + j1 + 1) * 0.5 * cell, (floor_z + z) / 2]
-        boxes.append(BoxObstacle(f"{name}_{len(boxes)}", RigidTransform(center),
-                                 (cell, (j1 - j0 + 1) * cell, max(z - floor_z, 1e-3))))
-        run.clear()
-
+    row_runs: list[list] = []
     for k in order:
         i, j, z = int(keys[k, 0]), int(keys[k, 1]), float(top[k])
-        if run and (i != run[-1][0] or j != run[-1][1] + 1 or abs(z - run[0][2]) > 0.02):
-            flush()
-        run.append((i, j, z))
-    flush()
+        last = row_runs[-1] if row_runs else None
+        if last is not None and last[0] == i and last[3] == j - 1 and abs(z - last[4]) <= 0.02:
+            last[3], last[4] = j, max(last[4], z)
+        else:
+            row_runs.append([i, i, j, j, z])
+    open_runs: dict[tuple[int, int], list] = {}
+    for r in row_runs:
+        prev = open_runs.get((r[2], r[3]))
+        if prev is not None and prev[1] == r[0] - 1 and abs(prev[4] - r[4]) <= 0.02:
+            prev[1], prev[4] = r[0], max(prev[4], r[4])
+        else:
+            runs.append(r)
+            open_runs[(r[2], r[3])] = r
+    boxes: list[BoxObstacle] = []
+    for i0, i1, j0, j1, z in runs:
+        center = [(i0 + i1 + 1) * 0.5 * cell, (j0 + j1 + 1) * 0.5 * cell, (floor_z + z) / 2]
+        boxes.append(BoxObstacle(f"{name}_{len(boxes)}", RigidTransform(center),
+                                 ((i1 - i0 + 1) * cell, (j1 - j0 + 1) * cell, max(z - floor_z, 1e-3))))
     return boxes
 
 
