@@ -1,0 +1,287 @@
+"""Evaluate grasp generators on held-out scenes (objects from procedural seeds never used for training).
+
+    python -m grasping.evaluate --checkpoint runs/cpu_small/checkpoint_last.pt \\
+        --data .cache/grasping/datasets/heldout --out out/eval [--scenes 20] [--no-physics]
+
+For each scene view (the stored cloud of the dataset, camera frame, with its object segments) every
+generator (the checkpoint's Contact-GraspNet and the antipodal baseline ``grasping.antipodal``) predicts
+grasps per segment. Each predicted grasp gets
+- the analytic label in the scene (``scene_labels``): pad-ray contacts both on one object, inside the
+  friction cone (mu = 0.5), hand boxes clear of every object and of the table;
+- for the top-1 grasp of each visible object, the Drake physics check (``grasping.data.physics``, the
+  object alone in the hand; success = hand clear of the scene as above AND still held after the pulls).
+
+Outputs in ``--out``: ``summary.json`` (per generator: top-1 / top-10 precision per object by analytic
+label, top-1 physics success, coverage, the success-vs-coverage curve), ``success_coverage.png``
+(the paper's plot: success rate vs coverage while lowering the score threshold; coverage = fraction of
+ground-truth grasps whose base lies within 2 cm of a predicted grasp's base), ``precision.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from grasping import gripper
+from grasping.data import raycast
+from grasping.data import scenes as S
+from grasping.data.annotate import (_BOX_CENTRE0, _BOX_SLOPE, FRICTION, MeshQuery, friction_ok,
+                                    hand_collision, pad_rays)
+
+COVERAGE_RADIUS = 0.02
+MIN_SEGMENT_POINTS = 50
+
+
+class SceneGeometry:
+    """All objects of a scene in W: triangles with their object index, surface samples, parts."""
+
+    def __init__(self, scene: S.Scene):
+        self.scene = scene
+        tris, owner, parts, points = [], [], [], []
+        self.queries = []
+        for k, (oid, X) in enumerate(zip(scene.object_ids, scene.X_WO, strict=True)):
+            q = MeshQuery.from_parts(S._object_data(oid)[0].parts, seed=k, spacing=0.003, max_points=6000,
+                                     transform=X)
+            self.queries.append(q)
+            tris.append(q.triangles)
+            owner.append(np.full(len(q.triangles), k))
+            parts += q.parts_triangles
+            points.append(q.surface_points)
+        self.triangles = np.concatenate(tris)
+        self.owner = np.concatenate(owner)
+        self.normals = np.concatenate([q.face_normals for q in self.queries])
+        self.parts = parts
+        self.points = np.concatenate(points)
+
+
+def scene_labels(geo: SceneGeometry, X_WG: np.ndarray, widths: np.ndarray, mu: float = FRICTION) -> dict:
+    """Analytic labels of hand poses X_WG (N, 4, 4) with contact widths (N,) in a scene (see the module
+    docstring): {"positive", "collision_free", "object" (index of the object both contacts lie on, -1)}."""
+    n = len(X_WG)
+    out = {"positive": np.zeros(n, bool), "collision_free": np.zeros(n, bool), "object": np.full(n, -1),
+           "friction_ok": np.zeros(n, bool)}
+    if n == 0:
+        return out
+    openings = gripper.opening_for_width(widths)
+    o, d = pad_rays(X_WG, openings)
+    t, f = raycast.first_hits(geo.triangles, o.reshape(-1, 3), d.reshape(-1, 3), 0.0, np.repeat(openings, 2))
+    t, f = t.reshape(-1, 2), f.reshape(-1, 2)
+    normals = np.where(f[..., None] >= 0, geo.normals[np.maximum(f, 0)], np.nan)
+    facing = np.einsum("nik,nik->ni", np.nan_to_num(normals), d) < 0
+    obj = np.where(f >= 0, geo.owner[np.maximum(f, 0)], -1)
+    ok = np.all(f >= 0, 1) & np.all(facing, 1) & (obj[:, 0] == obj[:, 1])
+    fric = ok & friction_ok(normals, X_WG, mu)
+    free = ~S.table_collision(X_WG, openings) & ~hand_collision(geo.points, X_WG, openings)
+    cand = np.flatnonzero(free)
+    if len(cand):
+        c = _BOX_CENTRE0[None] + _BOX_SLOPE[None] * openings[cand, None, None]
+        centres = np.einsum("nij,nbj->nbi", X_WG[cand, :3, :3], c) + X_WG[cand, None, :3, 3]
+        inside = raycast.contains(geo.parts, centres.reshape(-1, 3)).reshape(len(cand), -1).any(1)
+        free[cand[inside]] = False
+    out.update(positive=fric & free, collision_free=free, object=np.where(ok, obj[:, 0], -1), friction_ok=fric)
+    return out
+
+
+def load_generators(checkpoint: str | None, device: str = "cpu", baseline: bool = True) -> dict:
+    gens = {}
+    if checkpoint:
+        from grasping.contact_graspnet.inference import ContactGraspNetGenerator
+
+        gens["contact_graspnet"] = ContactGraspNetGenerator.from_checkpoint(checkpoint, device=device)
+    if baseline:
+        try:
+            from grasping.antipodal import AntipodalGenerator
+        except ImportError:  # hook: the baseline is written elsewhere
+            print("grasping.antipodal is not available: baseline skipped", file=sys.stderr)
+        else:
+            gens["antipodal"] = AntipodalGenerator()
+    return gens
+
+
+def evaluate(generators: dict, data_dir: Path, n_scenes: int | None = None, views_per_scene: int = 1,
+             physics: bool = True, seed: int = 0, progress: bool = True) -> dict:
+    """Run every generator on the scenes; returns per-generator raw records."""
+    from tqdm import tqdm
+
+    files = sorted(f for f in Path(data_dir).glob("scene_*.npz") if ".tmp" not in f.name)[:n_scenes]
+    if not files:
+        raise FileNotFoundError(f"no scenes in {data_dir}")
+    records = {name: {"grasps": [], "objects": [], "coverage": []} for name in generators}
+    for si, path in enumerate(tqdm(files, desc="scenes", file=sys.stderr, disable=not progress)):
+        data = S.load_scene(path)
+        scene = S.scene_from_file(data)
+        geo = SceneGeometry(scene)
+        gt_base = scene.X_WG[:, :3, 3]
+        for v in range(min(views_per_scene, data["points"].shape[0])):
+            pts = data["points"][v].astype(np.float64)
+            segs = data["segments"][v].astype(np.int64) - 1  # -1: table
+            X_WC = data["X_WC"][v]
+            visible = [k for k in range(len(scene.object_ids)) if (segs == k).sum() >= MIN_SEGMENT_POINTS]
+            for name, gen in generators.items():
+                t0 = time.perf_counter()
+                g = gen.predict(pts, segments=segs, seed=seed + si)
+                dt = time.perf_counter() - t0
+                X_WG = np.einsum("ij,njk->nik", X_WC, g.X) if len(g) else np.zeros((0, 4, 4))
+                lab = scene_labels(geo, X_WG, g.widths)
+                rec = records[name]
+                for i in range(len(g)):
+                    rec["grasps"].append({"scene": si, "view": v, "score": float(g.scores[i]),
+                                          "segment": int(g.segment_ids[i]), "positive": bool(lab["positive"][i])})
+                # coverage per score threshold is computed later from the base positions
+                rec["coverage"].append({"scene": si, "view": v, "scores": g.scores.tolist(),
+                                        "gt_near": _coverage_lists(gt_base, X_WG[:, :3, 3]), "n_gt": len(gt_base),
+                                        "seconds": dt})
+                for k in visible:
+                    mine = np.flatnonzero(g.segment_ids == k)
+                    mine = mine[np.argsort(-g.scores[mine], kind="stable")]
+                    top1 = {"scene": si, "view": v, "object": scene.object_ids[k], "n_grasps": int(len(mine)),
+                            "top1_analytic": bool(lab["positive"][mine[0]]) if len(mine) else False,
+                            "top10_analytic": float(lab["positive"][mine[:10]].mean()) if len(mine) else 0.0,
+                            "top1_physics": None}
+                    if physics and len(mine):
+                        i = mine[0]
+                        top1["top1_physics"] = _physics(scene, k, X_WG[i], g.widths[i], lab, i)
+                    elif physics:
+                        top1["top1_physics"] = False
+                    rec["objects"].append(top1)
+    return records
+
+
+def _physics(scene: S.Scene, k: int, X_WG: np.ndarray, width: float, lab: dict, i: int) -> bool:
+    if not lab["collision_free"][i]:
+        return False
+    from grasping.data import physics
+
+    X_OG = np.linalg.inv(scene.X_WO[k]) @ X_WG
+    result = physics.check_grasps(scene.object_ids[k], X_OG[None], np.array([gripper.opening_for_width(width)]))
+    return bool(result[0]["held"])
+
+
+def _coverage_lists(gt_base: np.ndarray, pred_base: np.ndarray) -> list[int]:
+    """For each ground-truth grasp, the index (in score order, 0 = best) of the first predicted grasp whose
+    base lies within COVERAGE_RADIUS, or -1."""
+    if len(gt_base) == 0:
+        return []
+    if len(pred_base) == 0:
+        return [-1] * len(gt_base)
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(pred_base)
+    near = tree.query_ball_point(gt_base, COVERAGE_RADIUS)
+    return [min(n) if n else -1 for n in near]
+
+
+def summarize(records: dict) -> dict:
+    out = {}
+    for name, rec in records.items():
+        objs = rec["objects"]
+        grasps = rec["grasps"]
+        scores = np.array([g["score"] for g in grasps])
+        positive = np.array([g["positive"] for g in grasps], bool)
+        curve = []
+        thresholds = np.unique(np.quantile(scores, np.linspace(0, 1, 21))) if len(scores) else []
+        for thr in thresholds[::-1]:
+            sel = scores >= thr
+            covered = total = 0
+            for c in rec["coverage"]:
+                sc = np.array(c["scores"])
+                # predicted grasps are sorted by score: index j is kept iff its score >= thr
+                kept = int((sc >= thr).sum())
+                near = np.array(c["gt_near"], dtype=np.int64)
+                covered += int(((near >= 0) & (near < kept)).sum())
+                total += c["n_gt"]
+            curve.append({"threshold": float(thr), "success": float(positive[sel].mean()) if sel.any() else 0.0,
+                          "coverage": covered / max(1, total)})
+        phys = [o["top1_physics"] for o in objs if o["top1_physics"] is not None]
+        out[name] = {
+            "n_objects": len(objs), "n_grasps": len(grasps),
+            "top1_analytic": float(np.mean([o["top1_analytic"] for o in objs])) if objs else float("nan"),
+            "top10_analytic": float(np.mean([o["top10_analytic"] for o in objs])) if objs else float("nan"),
+            "top1_physics": float(np.mean(phys)) if phys else None,
+            "objects_with_grasps": float(np.mean([o["n_grasps"] > 0 for o in objs])) if objs else float("nan"),
+            "success_all": float(positive.mean()) if len(positive) else float("nan"),
+            "coverage_all": curve[-1]["coverage"] if curve else 0.0,
+            "seconds_per_view": float(np.mean([c["seconds"] for c in rec["coverage"]])) if rec["coverage"] else None,
+            "curve": curve,
+        }
+    return out
+
+
+def plot(summary: dict, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 4))
+    for name, s in summary.items():
+        c = s["curve"]
+        ax.plot([p["coverage"] for p in c], [p["success"] for p in c], marker="o", ms=3, label=name)
+    ax.set_xlabel("coverage (GT grasps within 2 cm)")
+    ax.set_ylabel("success rate (analytic label)")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "success_coverage.png", dpi=120)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    names = list(summary)
+    keys = ["top1_analytic", "top10_analytic", "top1_physics"]
+    for j, key in enumerate(keys):
+        vals = [summary[n][key] if summary[n][key] is not None else 0.0 for n in names]
+        ax.bar(np.arange(len(names)) + 0.25 * (j - 1), vals, width=0.25, label=key)
+    ax.set_xticks(np.arange(len(names)), names)
+    ax.set_ylim(0, 1)
+    ax.set_ylabel("precision per visible object")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "precision.png", dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m grasping.evaluate", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--checkpoint", help="Contact-GraspNet checkpoint (default: none, baseline only)")
+    p.add_argument("--data", default=".cache/grasping/datasets/heldout", help="held-out dataset folder")
+    p.add_argument("--out", default="out/eval")
+    p.add_argument("--scenes", type=int, default=None)
+    p.add_argument("--views", type=int, default=1, help="views per scene")
+    p.add_argument("--no-physics", action="store_true")
+    p.add_argument("--no-baseline", action="store_true")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--threads", type=int, default=0)
+    a = p.parse_args(argv)
+    if a.threads:
+        import torch
+
+        torch.set_num_threads(a.threads)
+    meta = json.loads((Path(a.data) / "dataset.json").read_text())
+    if meta.get("split") == "train":
+        raise SystemExit("refusing to evaluate on a training-split dataset")
+    gens = load_generators(a.checkpoint, a.device, not a.no_baseline)
+    if not gens:
+        raise SystemExit("nothing to evaluate: give --checkpoint and/or keep the baseline")
+    records = evaluate(gens, Path(a.data), a.scenes, a.views, physics=not a.no_physics)
+    summary = summarize(records)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").write_text(json.dumps({"data": str(a.data), "checkpoint": a.checkpoint,
+                                                  "split": meta.get("split"), "generators": summary}, indent=1))
+    (out / "records.json").write_text(json.dumps(records))
+    plot(summary, out)
+    for name, s in summary.items():
+        print(f"{name}: top-1 analytic {s['top1_analytic']:.3f}, top-10 {s['top10_analytic']:.3f}, "
+              f"top-1 physics {s['top1_physics']}, coverage {s['coverage_all']:.3f} ({s['n_objects']} objects)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

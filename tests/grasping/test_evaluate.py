@@ -1,0 +1,56 @@
+"""The evaluation script: analytic scene labels, coverage, summary and plots on a tiny held-out dataset."""
+
+import json
+
+import numpy as np
+import pytest
+
+from grasping import evaluate as E
+from grasping import train as T
+from grasping.data import scenes as S
+from grasping.data.tiny import make_tiny_dataset
+
+
+@pytest.fixture(scope="module")
+def heldout(tmp_path_factory):
+    root = tmp_path_factory.mktemp("heldout")
+    return make_tiny_dataset(root / "ds", root / "cache", n_objects=12, n_scenes=1, n_views=1, n_store=4096,
+                             split="heldout")
+
+
+def test_scene_labels_agree_with_the_scene_grasps(heldout):
+    data = S.load_scene(heldout / "scene_000000.npz")
+    scene = S.scene_from_file(data)
+    geo = E.SceneGeometry(scene)
+    idx = np.random.default_rng(0).choice(len(scene.X_WG), 60, replace=False)
+    lab = E.scene_labels(geo, scene.X_WG[idx], scene.widths[idx])
+    assert lab["positive"].mean() > 0.9  # the scene's own (analytic, collision-filtered) grasps
+    assert np.array_equal(lab["object"][lab["positive"]], scene.grasp_object[idx][lab["positive"]])
+    # the same grasps lowered by 30 cm all collide (table or objects)
+    low = scene.X_WG[idx].copy()
+    low[:, 2, 3] -= 0.3
+    assert not E.scene_labels(geo, low, scene.widths[idx])["positive"].any()
+
+
+def test_evaluate_cli_writes_summary_and_plots(heldout, tmp_path):
+    run = tmp_path / "run"
+    cfg = T.load_config(T.REPO / "grasping" / "configs" / "tiny.yaml", {"out": str(run)})
+    cfg["data"]["train"] = str(heldout)  # any dataset will do for a checkpoint to load
+    cfg["optim"]["iterations"] = 2
+    T.train(cfg, progress=False)
+    out = tmp_path / "eval"
+    assert E.main(["--checkpoint", str(run / "checkpoint_last.pt"), "--data", str(heldout), "--out", str(out),
+                   "--no-physics"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    gens = summary["generators"]
+    assert set(gens) == {"contact_graspnet", "antipodal"}
+    for s in gens.values():
+        assert s["n_objects"] >= 1 and 0.0 <= s["top1_analytic"] <= 1.0
+        assert all(0.0 <= p["coverage"] <= 1.0 for p in s["curve"])
+    assert (out / "success_coverage.png").stat().st_size > 1000 and (out / "precision.png").is_file()
+
+
+def test_refuses_training_data(tmp_path):
+    (tmp_path / "dataset.json").write_text(json.dumps({"split": "train"}))
+    with pytest.raises(SystemExit):
+        E.main(["--data", str(tmp_path), "--out", str(tmp_path / "o")])
