@@ -20,7 +20,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-from pydrake.math import RigidTransform
 
 from grasping.gripper import BASELINE_DEPTH, MAX_GRASP_WIDTH
 from grasping.types import GraspSet
@@ -180,8 +179,10 @@ def one_pick(scene, q0, cloud_points, cloud_labels, grasps: GraspSet, config, q_
         for k in ("obstacles", "transit", "approach", "lift", "transport"):
             timings[k] = plan.timings.get(k, 0.0)
     success = plan is not None and plan.success
-    detail = "no feasible grasp" if not result.feasible else (plan.reason if not success else
-                                                              plan.segments["transit"].method)
+    if not result.feasible:
+        detail = "no feasible grasp: " + ", ".join(f"{k} x{v}" for k, v in sorted(counts.items()))
+    else:
+        detail = plan.reason if not success else plan.segments["transit"].method
     return timings, success, detail, counts, (plan.trajectory.end_time() if success else float("nan")), target
 
 
@@ -218,27 +219,39 @@ def run(scenario_path: Path, repeats: int) -> tuple[str, dict]:
                              f"{duration:.1f}", f"{timings['total']:.2f}"))
     n = len(totals)
     med = statistics.median(totals)
+    stage = {k: statistics.median(v) * 1e3 for k, v in per_stage.items()}
     lines = [
         f"Command: `python -m pickplace.bench_planning --scenario {scenario_path} --repeats {repeats}`",
-        f"Machine: {machine()}; drake planning with SNOPT; date {datetime.date.today().isoformat()}.",
+        f"Machine: {machine()}; drake 1.51.1, SNOPT; date {datetime.date.today().isoformat()}.",
         "",
-        f"Scene: {len(scenario.objects)} objects, camera0 cloud {len(points)} points after a 4 mm voxel "
-        f"grid; candidate grasps synthesised at the objects' known poses "
-        f"({sum(len(g) for g in grasps.values())} in all, top-down and side). One pick = cloud clean-up + "
-        f"filter (max 3 feasible) + obstacle columns + transit / approach / lift / transport plans.",
+        (f"Scene: {len(scenario.objects)} objects; camera0's cloud, {len(points)} points after a 4 mm voxel "
+         f"grid; {sum(len(g) for g in grasps.values())} candidate grasps synthesised at the objects' known "
+         f"poses (top-down and side, widths measured on the meshes, random scores). One pick = cloud clean-up "
+         f"+ filter (stop at 3 feasible) + obstacle columns of the cloud + approach / lift / transport / "
+         f"transit plans for the best feasible grasp (the next one if that fails). Every object is picked "
+         f"from the same initial scene; {repeats} rounds."),
+        "",
+        (f"Settings (scenario `planner`): free motions keep >= {config.min_clearance * 100:g} cm clearance "
+         f"(optimised for {(config.min_clearance + config.collision_margin) * 100:g} cm, SNOPT, "
+         f"{config.num_control_points} control points, order {config.spline_order}, URDF velocity and "
+         f"acceleration limits x{config.velocity_scale:g} / x{config.acceleration_scale:g}); every trajectory "
+         f"checked every {config.check_joint_step:g} rad and {config.check_cartesian_step * 100:g} cm of hand "
+         f"travel; hand vs cloud margin {config.hand_margin * 1e3:g} mm (target's own points "
+         f"{config.target_margin * 1e3:g} mm), opening = width + {config.width_margin * 100:g} cm; "
+         f"approach {config.pregrasp_distance * 100:g} cm and lift {config.lift_height * 100:g} cm at "
+         f"{config.cartesian_speed:g} m/s; time limit {config.time_limit:g} s per query."),
         "",
         "| measure | value |",
         "|---|---|",
-        f"| median planning time per pick (filter + trajectories), {n} picks | **{med:.2f} s** (target <= 2 s) |",
+        f"| **median planning time per pick** (filter + trajectories), {n} picks | **{med:.2f} s** (target <= 2 s) |",
         f"| mean / max per pick | {statistics.mean(totals):.2f} s / {max(totals):.2f} s |",
-    ]
-    for k in ("cloud", "filter", "columns", "obstacles", "transit", "approach", "lift", "transport"):
-        if k in per_stage:
-            lines.append(f"| median {k} | {statistics.median(per_stage[k]) * 1e3:.0f} ms |")
-    lines += [
+        (f"| median per stage: cloud clean-up / filter / columns / add to checker | {stage['cloud']:.0f} / "
+         f"{stage['filter']:.0f} / {stage['columns']:.0f} / {stage.get('obstacles', 0):.0f} ms |"),
+        (f"| median per stage: transit / approach / lift / transport | {stage.get('transit', 0):.0f} / "
+         f"{stage.get('approach', 0):.0f} / {stage.get('lift', 0):.0f} / {stage.get('transport', 0):.0f} ms |"),
         f"| picks planned | {successes} / {n} |",
-        f"| one-off: station + render cloud / voxel grid / planning scene | {t_observe:.2f} s / "
-        f"{t_voxel * 1e3:.0f} ms / {t_scene * 1e3:.0f} ms |",
+        (f"| one-off: station + rendered cloud / voxel grid / planning scene | {t_observe:.2f} s / "
+         f"{t_voxel * 1e3:.0f} ms / {t_scene * 1e3:.0f} ms |"),
         "",
         "| object | grasps | feasible (of max 3) | planned | transit method or failure | trajectory [s] | time [s] |",
         "|---|---|---|---|---|---|---|",
@@ -268,7 +281,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--no-write", action="store_true", help="print only; leave BENCHMARKS.md alone")
     args = parser.parse_args(argv)
-    text, summary = run(args.scenario, args.repeats)
+    text, _ = run(args.scenario, args.repeats)
     print(text)
     if not args.no_write:
         write_section(text, REPO / "BENCHMARKS.md")

@@ -99,7 +99,7 @@ class SceneCloud:
 
     @classmethod
     def make(cls, cloud, scene: PlanningScene | None = None, segments=None, q_robot=None,
-             static_tolerance: float = 0.006, robot_margin: float = 0.03) -> "SceneCloud":
+             static_tolerance: float = 0.006, robot_margin: float = 0.03) -> SceneCloud:
         """Drops non-finite points, points on or in the known static boxes (within `static_tolerance`)
         and, given the robot's configuration `q_robot`, points on the robot (spheres + `robot_margin`)."""
         points = as_points(cloud)
@@ -150,7 +150,7 @@ class HandShape:
     names: list[str]
 
     @classmethod
-    def make(cls, opening: float, margin: float = 0.0, sweep_back: float = 0.0) -> "HandShape":
+    def make(cls, opening: float, margin: float = 0.0, sweep_back: float = 0.0) -> HandShape:
         """Boxes at `opening` grown by `margin`, each extended by `sweep_back` along -z (the swept volume of
         a straight approach from the pre-grasp)."""
         centers, halves, names = [], [], []
@@ -471,8 +471,8 @@ def _ik_checks(c: GraspCandidate, scene: PlanningScene, cloud: SceneCloud, confi
         X_pre = pregrasp_pose(X, config.pregrasp_distance)
         X_lift = lift_pose(X, config.lift_height)
         t0 = time.perf_counter()
-        kw = dict(position_tolerance=config.ik_position_tolerance,
-                  orientation_tolerance=config.ik_orientation_tolerance)
+        kw = {"position_tolerance": config.ik_position_tolerance,
+              "orientation_tolerance": config.ik_orientation_tolerance}
         r_grasp = solve_ik(scene, X, [q_current, q_nominal], q_reference=q_current, **kw)
         n_ik += 1
         reason = None

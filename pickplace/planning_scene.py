@@ -26,7 +26,14 @@ from pydrake.multibody.tree import ModelInstanceIndex
 from pydrake.planning import RobotDiagramBuilder, SceneGraphCollisionChecker
 
 from pickplace.scenario import BinConfig, Scenario, TableConfig
-from pickplace.station import ARM_JOINTS, FINGER_JOINTS, MAX_HAND_WIDTH, add_model_packages, bin_sdf, table_sdf
+from pickplace.station import (
+    ARM_JOINTS,
+    FINGER_JOINTS,
+    MAX_HAND_WIDTH,
+    add_model_packages,
+    bin_sdf,
+    table_sdf,
+)
 
 HAND_BODIES = ("panda_hand", "panda_leftfinger", "panda_rightfinger")
 

@@ -5,8 +5,17 @@ from pydrake.math import RigidTransform
 
 from grasping.gripper import BASELINE_DEPTH
 from grasping.types import GraspSet
-from pickplace.feasibility import (HandShape, Reason, SceneCloud, _obb_overlap, as_points, filter_grasps,
-                                   lift_pose, pregrasp_pose, solve_ik, twin_pose)
+from pickplace.feasibility import (
+    HandShape,
+    Reason,
+    SceneCloud,
+    _obb_overlap,
+    as_points,
+    filter_grasps,
+    lift_pose,
+    pregrasp_pose,
+    twin_pose,
+)
 from pickplace.planning_scene import BoxObstacle, StaticBox, make_planning_scene
 from pickplace.scenario import PlannerConfig
 

@@ -11,8 +11,15 @@ from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource
 
 from grasping.gripper import BASELINE_DEPTH
 from pickplace.feasibility import filter_grasps, solve_ik
-from pickplace.planner import (concatenate, plan_cartesian_line, plan_joint_motion, plan_pick, plan_to_pose,
-                               sample_times, validate_trajectory)
+from pickplace.planner import (
+    concatenate,
+    plan_cartesian_line,
+    plan_joint_motion,
+    plan_pick,
+    plan_to_pose,
+    sample_times,
+    validate_trajectory,
+)
 from pickplace.planning_scene import BoxObstacle, make_planning_scene
 from pickplace.scenario import PlannerConfig, load_scenario
 from pickplace.station import make_station
@@ -129,7 +136,7 @@ def test_rrt_connect_fallback_when_the_optimisation_gives_up(wall_scene, wall_en
     assert result.success, result.attempts
     assert result.method.startswith("rrt_connect")
     assert validate_trajectory(wall_scene, result.trajectory, q_start=wall_ends[0], q_goal=wall_ends[1]).ok
-    ts, Q = fine_samples(wall_scene, result.trajectory)
+    _, Q = fine_samples(wall_scene, result.trajectory)
     assert min(wall_scene.clearance(q) for q in Q.T) >= 0.01
 
 
