@@ -319,13 +319,15 @@ def twin_pose(X_WG: np.ndarray) -> np.ndarray:
 
 def filter_grasps(scene: PlanningScene, grasps, q_current, cloud=None, *, segments=None,
                   config: PlannerConfig | None = None, q_nominal=None, max_feasible: int | None = None,
-                  X_WF=None, scene_cloud: SceneCloud | None = None) -> FilterResult:
+                  X_WF=None, scene_cloud: SceneCloud | None = None,
+                  time_limit: float | None = None) -> FilterResult:
     """Ranks the reachable, collision-free grasps of `grasps` (GraspSet, or (N, 4, 4) X_WG).
 
     `cloud` (with optional per-point `segments`) is the observed scene; it is cleaned with
     SceneCloud.make (static geometry and the robot at `q_current` removed) unless `scene_cloud` is
     given. A GraspSet in another frame F needs X_WF. `max_feasible` (default config.max_feasible,
-    0 = all) caps the number of feasible grasps searched for.
+    0 = all) caps the number of feasible grasps searched for. With `time_limit` [s] the IK stage stops
+    there; the grasps it did not reach stay `not_evaluated`.
     """
     config = config or PlannerConfig()
     timings = {"cloud": 0.0, "cheap_checks": 0.0, "ik": 0.0, "arm_checks": 0.0}
@@ -373,8 +375,11 @@ def filter_grasps(scene: PlanningScene, grasps, q_current, cloud=None, *, segmen
     # Stage 4: IK and arm checks, in score order.
     feasible: list[GraspCandidate] = []
     ik_solves = 0
+    t_end = None if time_limit is None else t_start + time_limit
     for c in survivors:
         if max_feasible and len(feasible) >= max_feasible:
+            break
+        if t_end is not None and time.perf_counter() > t_end:
             break
         reason, n_ik = _ik_checks(c, scene, scene_cloud, config, q_current, q_nominal, timings)
         ik_solves += n_ik

@@ -444,15 +444,20 @@ def plan_joint_motion(scene: PlanningScene, q_start, q_goal, config: PlannerConf
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
     checker = scene.checker
-    checker.SetPaddingAllRobotEnvironmentPairs(config.min_clearance + 0.002)
+    padding = config.min_clearance + 0.002
+    checker.SetPaddingAllRobotEnvironmentPairs(padding)
+    checker.SetPaddingAllRobotRobotPairs(padding)
     try:
         if not (checker.CheckConfigCollisionFree(q_start) and checker.CheckConfigCollisionFree(q_goal)):
+            # An end closer than that to something: plan unpadded (the dense check still applies).
             checker.SetPaddingAllRobotEnvironmentPairs(0.0)
+            checker.SetPaddingAllRobotRobotPairs(0.0)
         path = _rrt_connect(scene, q_start, q_goal, config, deadline, rng)
         if path is not None:
             path = _shortcut(scene, path, config.shortcut_iterations, rng, deadline)
     finally:
         checker.SetPaddingAllRobotEnvironmentPairs(0.0)
+        checker.SetPaddingAllRobotRobotPairs(0.0)
     timings["rrt"] = time.perf_counter() - t0
     if path is None:
         attempts.append("rrt_connect: no path" + (" (time limit)" if deadline.expired else ""))

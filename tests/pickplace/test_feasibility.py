@@ -223,3 +223,10 @@ def test_pose_helpers():
     np.testing.assert_allclose(lift_pose(X, 0.15)[:3, 3], X[:3, 3] + [0, 0, 0.15])
     np.testing.assert_allclose(twin_pose(twin_pose(X)), X)
     np.testing.assert_allclose(twin_pose(X)[:3, 2], X[:3, 2])
+
+
+def test_time_limit_leaves_the_rest_not_evaluated(scene):
+    X = np.array([top_down([0.45, -0.15, 0.06], yaw) for yaw in np.linspace(0, np.pi / 2, 4)])
+    result = filter_grasps(scene, X, scene.q_nominal, None, time_limit=0.0)
+    assert [c.reason for c in result.candidates] == [Reason.NOT_EVALUATED] * 4
+    assert result.feasible == []

@@ -338,3 +338,23 @@ def test_pick_keeps_1cm_from_the_observed_neighbours():
         assert d[inner].min() >= 0.01, (name, d[inner].min())
         assert d.min() >= min(0.01, d[0], d[-1]) - 1e-3 - 1e-6, (name, d.min())
         scene.checker.RemoveAllAddedCollisionShapes()
+
+
+def test_demo_scene_pick_from_the_rendered_cloud(demo_path):
+    # What the benchmark does, for one object: camera0's cloud, synthesised grasps, filter and plan.
+    from pickplace.bench_planning import observe, one_pick, synthesize_grasps
+    from pickplace.planning_scene import voxel_downsample
+    scenario = load_scenario(demo_path)
+    points, labels, object_labels = observe(make_station(scenario))
+    points, labels = voxel_downsample(points, 0.004, labels)
+    scene = make_planning_scene(scenario)
+    grasps = synthesize_grasps(scenario, object_labels, seed=scenario.random_seed)
+    assert all(len(g) > 0 for g in grasps.values())
+    q0 = np.asarray(scenario.robot.initial_positions)
+    timings, ok, detail, counts, duration, target = one_pick(scene, q0, points, labels, grasps["sugar_box"],
+                                                              scenario.planner)
+    assert ok, detail
+    assert target == object_labels["sugar_box"]
+    assert counts.get("feasible", 0) >= 1
+    assert 1.0 < duration < 20.0
+    assert timings["total"] > 0
