@@ -230,3 +230,15 @@ def test_time_limit_leaves_the_rest_not_evaluated(scene):
     result = filter_grasps(scene, X, scene.q_nominal, None, time_limit=0.0)
     assert [c.reason for c in result.candidates] == [Reason.NOT_EVALUATED] * 4
     assert result.feasible == []
+
+
+def test_drake_point_cloud_input(scene, cloud):
+    from pydrake.perception import PointCloud
+    points, segments = cloud
+    pc = PointCloud(points.shape[1])
+    pc.mutable_xyzs()[:] = points
+    np.testing.assert_allclose(as_points(pc), points.T)
+    X = top_down(A_CENTER + [0, 0, 0.03], np.pi / 2)[None]
+    from_numpy = filter_grasps(scene, X, scene.q_nominal, points)
+    from_drake = filter_grasps(scene, X, scene.q_nominal, pc)
+    assert from_numpy.reasons == from_drake.reasons
