@@ -11,9 +11,15 @@ SNOPT in rounds:
    `min_clearance + collision_margin`, warm-started; after each solve the dense check adds constraints
    at the s values where the clearance was too small, up to `max_refinements` rounds;
 3. the same from a second initial guess (through the nominal configuration);
-4. fallback: RRT-Connect over the collision checker (padding = min_clearance) with shortcutting, then
-   the trajectory optimisation seeded with that path, else the path itself timed as joint-space line
-   segments with cubic (zero end velocity) timing.
+4. fallback: RRT-Connect over the collision checker (padding = min_clearance + 2 mm) with shortcutting,
+   then the trajectory optimisation seeded with that path, else the path itself timed as joint-space
+   line segments with cubic (zero end velocity) timing.
+
+Within 10 % of the duration from either end the clearance bound drops to that end's own clearance
+(minus 1 mm), so that an end next to an object (a pre-grasp) is allowed, but never approached closer.
+Time: each initial guess gets at most `kto_attempt_time` (and 40 % / 50 % of what is left), the RRT the
+rest. SNOPT is stopped at the deadline by a zero cost that raises (Drake turns the exception into a
+termination), so a query overruns `time_limit` only by the final dense check.
 
 Straight-line Cartesian motions (`plan_cartesian_line`): IK at poses every `cartesian_step` along the
 line, each seeded from the previous solution with a joint-distance cost (continuity), a cubic spline
@@ -27,7 +33,9 @@ and each query stops within `time_limit`.
 `plan_pick` chains: current -> pre-grasp (free), pre-grasp -> grasp (line), grasp -> lift (line),
 lift -> drop above the bin (free) into one time-parametrised trajectory (a CompositeTrajectory whose
 derivative is q'(t)), to feed `TrajectorySource(traj, output_derivative_order=1)` into the station's
-`arm.desired_state`.
+`arm.desired_state`. The observed scene enters the free motions as checker-only boxes (columns of the
+cloud per segment, `planning_scene.segment_columns`), without the target's for the transport, which
+carries the held object as a box on the hand (`held_object_box`).
 """
 from __future__ import annotations
 
