@@ -234,7 +234,7 @@ def test_time_limit_leaves_the_rest_not_evaluated(scene):
 
 def test_drake_point_cloud_input(scene, cloud):
     from pydrake.perception import PointCloud
-    points, segments = cloud
+    points, _ = cloud
     pc = PointCloud(points.shape[1])
     pc.mutable_xyzs()[:] = points
     np.testing.assert_allclose(as_points(pc), points.T)
