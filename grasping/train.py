@@ -399,6 +399,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--device", help="cpu, cuda, auto (overrides the config)")
     p.add_argument("--train-data", help="training dataset folder (overrides data.train)")
     p.add_argument("--val-data", help="validation dataset folder (overrides data.val; 'none' disables)")
+    p.add_argument("--threads", type=int, help="torch threads (overrides the config)")
     p.add_argument("--restart", action="store_true", help="ignore an existing train_state.pt")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
@@ -410,6 +411,8 @@ def main(argv: list[str] | None = None) -> int:
     cfg = load_config(a.config, over)
     if a.iterations:
         cfg["optim"]["iterations"] = a.iterations
+    if a.threads:
+        cfg["threads"] = a.threads
     if a.train_data:
         cfg["data"]["train"] = a.train_data
     if a.val_data:
