@@ -1,6 +1,6 @@
 """Evaluate grasp generators on held-out scenes (objects from procedural seeds never used for training).
 
-    python -m grasping.evaluate --checkpoint runs/cpu_small/checkpoint_last.pt \\
+    python -m grasping.evaluate --checkpoint .cache/grasping/runs/cpu_small/checkpoint_last.pt \\
         --data .cache/grasping/datasets/heldout --out out/eval [--scenes 20] [--no-physics]
 
 For each scene view (the stored cloud of the dataset, camera frame, with its object segments) every

@@ -75,7 +75,7 @@ DEFAULTS: dict[str, Any] = {
     "val_every": 500,
     "checkpoint_every": 200,
     "keep_every": 2000,
-    "out": "runs/{name}",
+    "out": ".cache/grasping/runs/{name}",
 }
 
 

@@ -32,4 +32,4 @@ log_every: 10
 val_every: 500
 checkpoint_every: 100
 keep_every: 2000
-out: runs/cpu_small
+out: .cache/grasping/runs/cpu_small

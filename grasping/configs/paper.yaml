@@ -28,4 +28,4 @@ log_every: 50
 val_every: 2000
 checkpoint_every: 1000
 keep_every: 20000
-out: runs/paper
+out: .cache/grasping/runs/paper

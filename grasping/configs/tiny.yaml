@@ -17,4 +17,4 @@ loss:
 log_every: 5
 checkpoint_every: 10
 keep_every: 0
-out: runs/tiny
+out: .cache/grasping/runs/tiny
