@@ -26,7 +26,8 @@ loss:
   score: 1.0
   add_s: 10.0
   width: 1.0
-  direction: 0.0
+  direction: 1.0    # not in the paper (0 there): the release's optional cosine term; avoids ADD-S's
+                    # baseline-out-of-object minimum in a short CPU run
   top_k: 256        # the paper's 512 of 2048 contact candidates, scaled to 1024
 log_every: 10
 val_every: 500
