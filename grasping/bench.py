@@ -4,9 +4,9 @@
 
 Times sampling, grouping, MLPs, heads and selection of a full-scene forward (20000 points, 2048
 contacts, batch 1, eval mode, inference mode, random weights) on a synthetic 20000-point table-top
-cloud seen from ~1 m (camera frame), on the CPU and on CUDA when present; reports the median (and
-minimum) of ``--runs`` runs after ``--warmup`` runs, and writes them into the ``## Grasp generation``
-section of BENCHMARKS.md at the repository root.
+cloud seen from ~1 m (camera frame), on the CPU (float32 and bfloat16 blocks) and on CUDA when present;
+reports the median (and minimum) of ``--runs`` runs after ``--warmup`` runs, and writes them into the
+``## Grasp generation`` section of BENCHMARKS.md at the repository root.
 """
 
 from __future__ import annotations
@@ -64,7 +64,7 @@ def time_stages(generator: ContactGraspNetGenerator, points_C: np.ndarray, runs:
         for run in range(warmup + runs):
             geometry, t_sample = clock(lambda: model.sample(x))
             geometry, t_group = clock(lambda: model.group(geometry))
-            features, t_mlp = clock(lambda: model.encode(geometry))
+            features, t_mlp = clock(lambda: model.encode(geometry, block_dtype=generator.block_dtype))
 
             def heads():
                 out = model.predict_heads(geometry, features)
@@ -98,7 +98,7 @@ def machine_description() -> str:
 
 def format_section(results: dict[str, dict[str, list[float]]], command: str, runs: int, warmup: int,
                    load: tuple[float, float]) -> str:
-    """The markdown of the ``## Grasp generation`` section for per-device stage times."""
+    """The markdown of the ``## Grasp generation`` section for stage times per "device precision" column."""
     date = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     devices = list(results)
     lines = [
@@ -110,6 +110,8 @@ def format_section(results: dict[str, dict[str, list[float]]], command: str, run
         "`torch.inference_mode()`, random weights, on a synthetic 20000-point table-top cloud seen from ~1 m",
         f"(`grasping.synthetic.table_top_cloud`). Milliseconds: median (min) of {runs} runs after {warmup} "
         "warm-up runs.",
+        "Columns: device and precision of the grouped MLP blocks (`ContactGraspNetGenerator(precision=...)`;",
+        "the default `auto` is bfloat16 on CPUs with AMX, float32 elsewhere).",
         "",
         "| stage | " + " | ".join(devices) + " |",
         "|---|" + "---|" * len(devices),
@@ -142,12 +144,12 @@ def main(argv: list[str] | None = None) -> None:
         torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     points_C = table_top_cloud(n_points=20000, seed=0).points_C
-    devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+    variants = [("cpu", "float32"), ("cpu", "bfloat16")] + ([("cuda", "float32")] if torch.cuda.is_available() else [])
     load_start = os.getloadavg()[0]
     results = {}
-    for device in devices:
-        generator = ContactGraspNetGenerator(ContactGraspNet(), device=device)
-        results[device] = time_stages(generator, points_C, args.runs, args.warmup)
+    for device, precision in variants:
+        generator = ContactGraspNetGenerator(ContactGraspNet(), device=device, precision=precision)
+        results[f"{device} {precision}"] = time_stages(generator, points_C, args.runs, args.warmup)
     command = "python -m grasping.bench" + (f" --threads {args.threads}" if args.threads else "") + \
         (f" --runs {args.runs}" if args.runs != 10 else "")
     section = format_section(results, command, args.runs, args.warmup, (load_start, os.getloadavg()[0]))

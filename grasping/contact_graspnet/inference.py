@@ -23,18 +23,28 @@ from grasping.types import GraspSet
 
 
 class ContactGraspNetGenerator:
-    """Grasp generator around a trained :class:`ContactGraspNet` (see the module docstring)."""
+    """Grasp generator around a trained :class:`ContactGraspNet` (see the module docstring).
+
+    ``precision`` of the network's grouped MLP blocks: "float32", "bfloat16", or "auto" = bfloat16 on CPUs
+    with AMX (about twice as fast there; scores move by < 0.01 and confident grasp directions by < 0.1
+    degree), float32 elsewhere.
+    """
 
     def __init__(self, model: ContactGraspNet, device: str | torch.device = "cpu", score_threshold: float = 0.23,
                  fallback_threshold: float = 0.19, max_grasps: int = 150, min_grasps: int = 5,
-                 min_points: int = 50):
+                 min_points: int = 50, precision: str = "auto"):
         if not 0.0 <= fallback_threshold <= score_threshold <= 1.0:
             raise ValueError("need 0 <= fallback_threshold <= score_threshold <= 1, got "
                              f"{fallback_threshold} and {score_threshold}")
         if max_grasps < 1 or min_grasps < 0 or min_points < 1:
             raise ValueError("max_grasps and min_points must be >= 1 and min_grasps >= 0")
+        if precision not in ("auto", "float32", "bfloat16"):
+            raise ValueError(f"precision must be 'auto', 'float32' or 'bfloat16', got {precision!r}")
         self.device = torch.device(device)
         self.model = model.to(self.device).eval()
+        if precision == "auto":
+            precision = "bfloat16" if self.device.type == "cpu" and _has_amx() else "float32"
+        self.block_dtype = getattr(torch, precision)
         self.score_threshold = score_threshold
         self.fallback_threshold = fallback_threshold
         self.max_grasps = max_grasps
@@ -95,7 +105,7 @@ class ContactGraspNetGenerator:
         x = torch.from_numpy((sample - mean).astype(np.float32))[None].to(self.device)
         self.model.eval()
         with torch.inference_mode():
-            out = self.model(x)
+            out = self.model(x, block_dtype=self.block_dtype)
             X, widths = rep.predicted_grasps(out.points, out.z1, out.z2, out.width_logits)
             scores = torch.sigmoid(out.score_logits)
         X = X[0].double().cpu().numpy()
@@ -122,6 +132,11 @@ class ContactGraspNetGenerator:
         chosen = grasps.select(idx)
         ids = np.full(len(idx), -1 if segment is None else int(segment))
         return GraspSet(chosen.X, chosen.widths, chosen.scores, chosen.contacts, ids, frame)
+
+
+def _has_amx() -> bool:
+    """Whether torch sees AMX tiles (Intel Sapphire Rapids and later), where bfloat16 matmuls are fast."""
+    return bool(getattr(torch.cpu, "_is_amx_tile_supported", lambda: False)())
 
 
 def local_region_mask(points: np.ndarray, segment_points: np.ndarray) -> np.ndarray:

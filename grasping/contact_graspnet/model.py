@@ -202,8 +202,8 @@ class GroupedMLP(PointMLP):
         if len(layers) > 1:
             per_point.add_(b0)
         per_centroid = centroids.reshape(-1, 3) @ w0[:, :3].T
-        mids = [(w.T.contiguous(), b) for w, b in layers[1:-1]]
-        last_t = w_last.T.contiguous()
+        mids = [(w.T.contiguous().to(blocks.dtype), b.to(blocks.dtype)) for w, b in layers[1:-1]]
+        last_t = w_last.T.contiguous().to(blocks.dtype)
         n_groups, k = flat.shape
         out = torch.empty(n_groups, w_last.shape[0], dtype=xyz.dtype, device=xyz.device)
         step = max(1, blocks.rows // k)
@@ -213,11 +213,11 @@ class GroupedMLP(PointMLP):
             x = per_point.index_select(0, flat[s:e].reshape(-1)).view(e - s, k, -1)
             x.sub_(per_centroid[s:e, None])
             if len(layers) > 1:
-                x = x.relu_().view((e - s) * k, -1)
+                x = x.relu_().view((e - s) * k, -1).to(blocks.dtype)
                 for w_t, bias in mids:
                     x = torch.addmm(bias, x, w_t).relu_()
                 x = (x @ last_t).view(e - s, k, -1)
-            torch.amax(x, dim=1, out=out[s:e])
+            out[s:e] = x.amax(dim=1)
 
         blocks.run(block, range(0, n_groups, step))
         return out.add_(b_last).relu_()
@@ -226,10 +226,11 @@ class GroupedMLP(PointMLP):
 @dataclass(frozen=True)
 class Blocks:
     """How the fused inference path splits grouped rows: about ``rows`` rows per block, spread over
-    ``workers`` threads (see :func:`ops.parallel_map`)."""
+    ``workers`` threads (see :func:`ops.parallel_map`), the layers after the first computed in ``dtype``."""
 
     rows: int
     workers: int = 1
+    dtype: torch.dtype = torch.float32
 
     def run(self, block: Callable[[int], None], starts: range) -> None:
         """Call ``block(start)`` for every start; the blocks write disjoint outputs."""
@@ -285,10 +286,13 @@ class ContactGraspNet(nn.Module):
 
         return load_checkpoint(cls, path, map_location)
 
-    def forward(self, points: Tensor) -> ContactGraspNetOutput:
-        """points (B, N, 3) -> predictions at the first level's farthest points (see ContactGraspNetOutput)."""
+    def forward(self, points: Tensor, block_dtype: torch.dtype = torch.float32) -> ContactGraspNetOutput:
+        """points (B, N, 3) -> predictions at the first level's farthest points (see ContactGraspNetOutput).
+
+        ``block_dtype``: see :meth:`encode`.
+        """
         geometry = self.group(self.sample(points))
-        return self.predict_heads(geometry, self.encode(geometry))
+        return self.predict_heads(geometry, self.encode(geometry, block_dtype=block_dtype))
 
     def sample(self, points: Tensor) -> Geometry:
         """Farthest point sampling of the centroids of every level."""
@@ -317,21 +321,23 @@ class ContactGraspNet(nn.Module):
             geometry.interpolation.append((zeros, torch.ones(zeros.shape, dtype=last.dtype, device=last.device)))
         return geometry
 
-    def encode(self, geometry: Geometry, fused: bool | None = None) -> Tensor:
+    def encode(self, geometry: Geometry, fused: bool | None = None, block_dtype: torch.dtype = torch.float32
+               ) -> Tensor:
         """Set abstraction, global feature and feature propagation -> (B, M_1, C) features of level 1.
 
-        ``fused`` (default: eval mode without autograd) selects the folded, blocked inference path. On the
-        CPU it runs torch single-threaded and spreads the blocks over ``torch.get_num_threads()`` worker
-        threads: an OpenMP team per small op stalls at every op whenever another process takes a core.
+        ``fused`` (default: eval mode without autograd) selects the folded, blocked inference path; on the
+        CPU its blocks run on ``torch.get_num_threads()`` single-threaded workers (:func:`ops.cpu_workers`).
+        ``block_dtype`` is the precision of the fused path's grouped layers after the first (bfloat16 runs
+        them on AMX/AVX-512 bf16 units; inputs, pooled outputs and everything else stay float32).
         """
         if fused is None:
             fused = not self.training and not torch.is_grad_enabled()
         if not fused:
             return self._encode(geometry, None)
         if geometry.xyz[0].device.type != "cpu":
-            return self._encode(geometry, Blocks(rows=1 << 22))
+            return self._encode(geometry, Blocks(rows=1 << 22, dtype=block_dtype))
         with ops.cpu_workers() as workers:
-            return self._encode(geometry, Blocks(rows=4096, workers=workers))
+            return self._encode(geometry, Blocks(rows=4096, workers=workers, dtype=block_dtype))
 
     def _encode(self, geometry: Geometry, blocks: Blocks | None) -> Tensor:
         xyz = geometry.xyz

@@ -118,3 +118,16 @@ def test_config_validation_and_round_trip(small_config):
     with pytest.raises(ValueError, match="as many radii"):
         SA = SetAbstractionConfig(16, (0.1, 0.2), (8,), ((8,),))
         dataclasses.replace(cfg, set_abstraction=(SA,), fp_mlps=((8,),))
+
+
+def test_bfloat16_blocks_stay_close_to_float32(small_config, randomise_batch_norm):
+    net = ContactGraspNet(small_config())
+    randomise_batch_norm(net)
+    net.eval()
+    pts = torch.rand(1, 1024, 3) * 0.3
+    with torch.no_grad():
+        a = net(pts)
+        b = net(pts, block_dtype=torch.bfloat16)
+    assert b.score_logits.dtype == torch.float32
+    torch.testing.assert_close(b.score_logits, a.score_logits, rtol=0.05, atol=0.02)
+    torch.testing.assert_close(b.z1, a.z1, rtol=0.05, atol=0.02)

@@ -91,3 +91,14 @@ def test_overfit_one_scene_and_recover_its_grasps(small_config):
         assert abs(top.widths[i] - w_label[j]) < 0.008
         on_box.add(cloud.segments[j])
     assert on_box == {1, 2}, "grasps on both boxes are recovered"
+
+    # bfloat16 blocks (the default on CPUs with AMX) predict the same grasps as float32
+    raw = {p: ContactGraspNetGenerator(net, precision=p).run_network(cloud.points_C, seed=7)[0]
+           for p in ("float32", "bfloat16")}
+    a, b = raw["float32"], raw["bfloat16"]
+    assert np.abs(a.scores - b.scores).max() < 0.02
+    confident = a.scores > 0.5
+    assert confident.sum() >= 5
+    cos = np.einsum("nij,nij->nj", a.X[confident, :3, :3], b.X[confident, :3, :3])
+    assert np.degrees(np.arccos(np.clip(cos.min(), -1, 1))) < 0.5
+    assert np.abs(a.X[confident, :3, 3] - b.X[confident, :3, 3]).max() < 0.001
