@@ -17,7 +17,7 @@ data:
   val_views: 16
 optim:
   batch_size: 1
-  iterations: 8000
+  iterations: 12000
   lr: 0.001
   lr_final: 0.0001
   decay_start: 0.1
