@@ -243,7 +243,8 @@ SPLIT_SEED = {"train": 11, "heldout": 22, "test": 33}
 
 
 def dataset_pool(split: str, n_objects: int, cache: str | Path = DEFAULT_CACHE) -> list[str]:
-    """Ids of objects 0..n-1 of ``split`` that have an annotation with at least one positive."""
+    """Ids of objects 0..n-1 of ``split`` that have an annotation (objects without positives stay in the pool
+    as clutter)."""
     ids = [object_id(split, i) for i in range(n_objects)]
     return [oid for oid in ids if annotation_path(oid, cache).is_file()]
 
