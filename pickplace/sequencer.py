@@ -29,9 +29,9 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.systems.sensors import ImageLabel16I
 
 from grasping.types import GraspSet
-from pickplace.feasibility import filter_grasps
-from pickplace.planner import concatenate, plan_joint_motion, plan_pick
-from pickplace.planning_scene import PlanningScene
+from pickplace.feasibility import SceneCloud, filter_grasps
+from pickplace.planner import concatenate, held_object_box, plan_joint_motion, plan_pick
+from pickplace.planning_scene import PlanningScene, segment_columns
 from pickplace.scenario import GraspGeneratorConfig, PlannerConfig
 
 OPEN_WIDTH = 0.08  # [m]
@@ -39,6 +39,8 @@ CLOSE_TIME = 1.0  # [s] of simulated time given to the fingers to close
 RELEASE_TIME = 0.6  # [s] to open the hand over the bin
 EMPTY_HAND_WIDTH = 0.004  # [m] fingers closer than this hold nothing
 SETTLE_TIME = 0.05  # [s] before perceiving
+LIFT_CLEARANCE = 0.03  # [m] between the lifted target's bottom and the highest other object
+MAX_LIFT = 0.35  # [m]
 
 
 class Mode(enum.IntEnum):
@@ -73,6 +75,7 @@ class AttemptRecord:
     grasp: dict = field(default_factory=dict)  # the executed grasp: score, width, X_WG (4x4 list)
     hand_width_after_close: float = float("nan")  # [m]
     hand_width_after_lift: float = float("nan")  # [m]
+    lift_height: float = float("nan")  # [m] used for this attempt
     timings: dict[str, float] = field(default_factory=dict)  # perceive, generate, filter, plan, return_plan
     sim_times: dict[str, float] = field(default_factory=dict)  # simulated time at which each mode began
     reasons: dict[str, int] = field(default_factory=dict)  # filter rejections by reason
@@ -221,6 +224,14 @@ class PickSequencer(LeafSystem):
         s.q_hold = q.copy()
         self._enter(s, Mode.DONE, t)
 
+    def _planner_for(self, cloud_W: SceneCloud) -> PlannerConfig:
+        """The planner settings for this scene: the lift carries the target's bottom 3 cm above the
+        highest observed other object, so that the transport starts clear of the clutter."""
+        others = cloud_W.points_W[cloud_W.segments != 0] if cloud_W.segments is not None else cloud_W.points_W
+        top = others[:, 2].max() - self._scene.table_top_z if len(others) else 0.0
+        lift = float(np.clip(top + LIFT_CLEARANCE, self._planner.lift_height, MAX_LIFT))
+        return dataclasses.replace(self._planner, lift_height=lift)
+
     def _perceive_and_plan(self, context, s: _State, q, t):
         record = s.record
         t0 = time.perf_counter()
@@ -245,10 +256,11 @@ class PickSequencer(LeafSystem):
             return self._finish(s, Cause.NO_GRASP_ON_TARGET, t, q)
 
         t0 = time.perf_counter()
-        points_W = X_WC.multiply(points_C.T).T
-        target_W = np.where(segments == 0, 0, -1)
-        result = filter_grasps(self._scene, grasps_C, q, cloud=points_W, segments=target_W,
-                               config=self._planner, X_WF=X_WC.GetAsMatrix4(), max_feasible=self._max_plans)
+        cloud_W = SceneCloud.make(X_WC.multiply(points_C.T).T, self._scene, segments=segments, q_robot=q)
+        planner = self._planner_for(cloud_W)
+        record.lift_height = planner.lift_height
+        result = filter_grasps(self._scene, grasps_C, q, scene_cloud=cloud_W, config=planner,
+                               X_WF=X_WC.GetAsMatrix4(), max_feasible=self._max_plans)
         record.timings["filter"] = time.perf_counter() - t0
         record.feasible = len(result.feasible)
         record.reasons = result.counts()
@@ -256,9 +268,13 @@ class PickSequencer(LeafSystem):
             return self._finish(s, Cause.NONE_FEASIBLE, t, q)
 
         t0 = time.perf_counter()
+        # The observed objects as obstacles for the free motions (the target's columns leave with it).
+        columns = segment_columns(cloud_W.points_W, cloud_W.segments, floor_z=self._scene.table_top_z)
+        target_points = cloud_W.points_W[cloud_W.segments == 0]
         for candidate in result.feasible[:self._max_plans]:
             record.plans_tried += 1
-            plan = plan_pick(self._scene, q, candidate, self._planner)
+            plan = plan_pick(self._scene, q, candidate, planner, cloud_obstacles=columns,
+                             held_box=held_object_box(target_points, candidate.X_WG))
             if plan.success:
                 break
             record.plan_failures.append(plan.reason)
@@ -273,5 +289,5 @@ class PickSequencer(LeafSystem):
         s.second = concatenate([parts["lift"].trajectory, parts["transport"].trajectory])
         s.lift_end = parts["lift"].duration
         s.trajectory_start = t
-        s.hand = min(OPEN_WIDTH, candidate.width + self._planner.width_margin)
+        s.hand = min(OPEN_WIDTH, candidate.width + planner.width_margin)
         self._enter(s, Mode.TO_GRASP, t)

@@ -126,7 +126,7 @@ def test_impossible_goal_fails_within_the_time_limit(wall_scene, wall_ends):
     result = plan_joint_motion(wall_scene, *wall_ends, config)
     assert not result.success and result.trajectory is None
     assert result.reason in ("time_limit", "no_path_found", "validation_failed: collision"), result.reason
-    assert any("time limit" in a for a in result.attempts), result.attempts
+    assert any("time limit" in a or a == "time_limit" for a in result.attempts), result.attempts
     assert result.timings["total"] > 0
 
 
