@@ -71,16 +71,19 @@ def test_summary_and_report(smoke_run, repo):
         assert (out.parent / png).stat().st_size > 5000
 
 
-def test_same_seed_same_outcome(repo):
+def test_same_seed_same_outcome(smoke_run, repo):
+    """Rerunning the scene's first attempt (same poses, same seed) gives the same outcome."""
+    _, rows = smoke_run
+    first = rows[0]
     scenario = load_scenario(repo / "scenarios" / "smoke.yaml")
     generate = make_grasp_generator(scenario.grasp_generator, "antipodal")
-    results = [run_attempt(scenario, "smoke", initial_poses(scenario), "tomato_soup_can", 1, generate, seed=3,
-                           max_time=30.0) for _ in range(2)]
-    a, b = (r.to_json() for r in results)
-    assert a["cause"] == b["cause"]
-    np.testing.assert_allclose(a["record"]["grasp"]["X_WG"], b["record"]["grasp"]["X_WG"], atol=1e-4)
-    for name in a["poses_after"]:
-        np.testing.assert_allclose(a["poses_after"][name], b["poses_after"][name], atol=1e-4)
+    again = run_attempt(scenario, "smoke", initial_poses(scenario), first["target"], 1, generate, seed=first["seed"],
+                        max_time=40.0).to_json()
+    assert again["cause"] == first["cause"]
+    np.testing.assert_allclose(again["record"]["grasp"]["X_WG"], first["record"]["grasp"]["X_WG"], atol=1e-4)
+    assert again["poses_after"].keys() == first["poses_after"].keys()
+    for name in first["poses_after"]:
+        np.testing.assert_allclose(again["poses_after"][name], first["poses_after"][name], atol=1e-4)
 
 
 def test_bad_experiment_file(tmp_path):
