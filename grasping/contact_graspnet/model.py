@@ -7,7 +7,8 @@ direction vectors z1 (baseline) and z2 (approach), both in the input frame, and 
 CPU inference path (eval mode without autograd): batch norm is folded into the linear layers, each grouped
 MLP's first layer is evaluated once per point before grouping (it is linear in [offset, feature], so
 W [p_j - c, f_j] = (W_p p_j + W_f f_j) - W_p c), and the grouped rows run through the remaining layers in
-cache-sized blocks with max-pooling per block. The training path evaluates the same function unfused.
+cache-sized blocks with max-pooling per block, spread over worker threads, optionally in bfloat16. The
+training path evaluates the same function unfused.
 """
 
 from __future__ import annotations

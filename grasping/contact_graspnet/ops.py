@@ -2,7 +2,8 @@
 
 Points are (B, N, 3) float tensors in metres in any one frame; indices are int64 tensors. CPU tensors use
 compiled libraries (``fpsample``, ``scipy.spatial.cKDTree``); other devices (CUDA) use the torch
-implementations, which also run on the CPU and are tested against brute force there.
+implementations, which also run on the CPU and are tested against brute force there. CPU work is spread
+over single-threaded worker threads (:func:`cpu_workers`, :func:`parallel_map`) rather than OpenMP teams.
 """
 
 from __future__ import annotations
