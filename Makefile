@@ -37,6 +37,8 @@ test: $(STAMP) system-deps
 
 bench: $(STAMP)
 	$(BIN)/python -m pickplace.bench
+	$(BIN)/python -m pickplace.bench_planning
+	$(BIN)/python -m grasping.bench
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache

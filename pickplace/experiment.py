@@ -124,11 +124,14 @@ class AttemptResult:
 
 
 def run_attempt(scenario: Scenario, scene_name: str, poses: dict[str, list[float]], target: str, attempt: int,
-                generate, seed: int, max_time: float = 60.0, meshcat=None) -> AttemptResult:
-    """Simulates one attempt on `target` with the objects at `poses`."""
+                generate, seed: int, max_time: float = 60.0, meshcat=None, start_time: float = 0.0) -> AttemptResult:
+    """Simulates one attempt on `target` with the objects at `poses`, from simulated time `start_time`
+    (a multiple of 1 s: attempts recorded one after the other into one Meshcat animation)."""
     t_wall = time.perf_counter()
     scene = scene_with_poses(scenario, poses)
-    station = make_station(scene, meshcat=meshcat)
+    if meshcat is not None:  # keep what earlier attempts showed (e.g. objects in the bin)
+        scene.visualization.delete_on_initialization_event = False
+    station = make_station(scene, meshcat=meshcat, time_origin=start_time)
     planning = make_planning_scene(scene)
     label = int(station.object_body(target).index())
     builder = DiagramBuilder()
@@ -151,11 +154,10 @@ def run_attempt(scenario: Scenario, scene_name: str, poses: dict[str, list[float
     plant_context = plant.GetMyContextFromRoot(context)
     start = {n: plant.EvalBodyPoseInWorld(plant_context, station.object_body(n)).translation().copy()
              for n in station.objects}
-    if meshcat is not None:
-        meshcat.StartRecording(frames_per_second=30.0, set_visualizations_while_recording=False)
+    context.SetTime(start_time)
     simulator.Initialize()
     sequencer_context = sequencer.GetMyContextFromRoot(context)
-    while not sequencer.is_done(sequencer_context) and context.get_time() < max_time:
+    while not sequencer.is_done(sequencer_context) and context.get_time() - start_time < max_time:
         simulator.AdvanceTo(context.get_time() + 0.25)
     # Let what was released come to rest.
     simulator.AdvanceTo(context.get_time() + 0.5)
@@ -192,7 +194,8 @@ def run_attempt(scenario: Scenario, scene_name: str, poses: dict[str, list[float
         cause = "missed"  # closed on it, lost it during the lift
     return AttemptResult(scene=scene_name, target=target, attempt=attempt, success=cause == "success", cause=cause,
                          record=record.to_json(), poses_after=poses_after, displaced=displaced, knocked_off=knocked,
-                         wall_time=round(time.perf_counter() - t_wall, 3), sim_time=round(context.get_time(), 3),
+                         wall_time=round(time.perf_counter() - t_wall, 3),
+                         sim_time=round(context.get_time() - start_time, 3),
                          seed=seed)
 
 
@@ -216,9 +219,11 @@ def run_scene(scene_path: Path, scene_index: int, generator: str, config: Experi
     done = [r for r in read_results(results) if r["scene"] == scene_name]
     generate = None
     meshcat = None
+    clock = 0.0  # simulated time at which the next attempt starts (attempts follow each other when recording)
     if record_dir is not None:
         from pydrake.geometry import Meshcat
         meshcat = Meshcat()
+        meshcat.StartRecording(frames_per_second=30.0, set_visualizations_while_recording=False)
     poses = done[-1]["poses_after"] if done else initial_poses(scenario)
     finished = {(r["target"], r["attempt"]) for r in done}
     out = list(done)
@@ -235,7 +240,9 @@ def run_scene(scene_path: Path, scene_index: int, generator: str, config: Experi
                 generate = make_grasp_generator(scenario.grasp_generator, generator)
             seed = attempt_seed(config.seed, scene_index, target_index, attempt)
             result = run_attempt(scenario, scene_name, poses, target, attempt, generate, seed,
-                                 config.max_attempt_time, meshcat=meshcat)
+                                 config.max_attempt_time, meshcat=meshcat, start_time=clock)
+            if meshcat is not None:
+                clock += float(np.ceil(result.sim_time)) + 1.0
             row = result.to_json()
             row["generator"] = generator
             append_result(results, row)

@@ -110,18 +110,19 @@ class PandaStateSplitter(LeafSystem):
 
 
 class DepthNoise(LeafSystem):
-    """Adds N(0, sigma^2) noise clipped at +-clip [m] to valid depth pixels; seeded by (seed, time)."""
+    """Adds N(0, sigma^2) noise clipped at +-clip [m] to valid depth pixels; seeded by (seed, time since
+    `time_origin`), so the same image at the same time gives the same noise."""
 
-    def __init__(self, width: int, height: int, sigma: float, clip: float, seed: int):
+    def __init__(self, width: int, height: int, sigma: float, clip: float, seed: int, time_origin: float = 0.0):
         super().__init__()
-        self._sigma, self._clip, self._seed = sigma, clip, seed
+        self._sigma, self._clip, self._seed, self._origin = sigma, clip, seed, time_origin
         self.DeclareAbstractInputPort("depth_image", AbstractValue.Make(ImageDepth32F(width, height)))
         self.DeclareAbstractOutputPort("depth_image", lambda: AbstractValue.Make(ImageDepth32F(width, height)),
                                        self._calc)
 
     def _calc(self, context, output):
         depth = self.get_input_port(0).Eval(context).data[:, :, 0]
-        rng = np.random.default_rng([self._seed, int(round(context.get_time() * 1e6))])
+        rng = np.random.default_rng([self._seed, int(round((context.get_time() - self._origin) * 1e6))])
         noise = np.clip(rng.normal(0.0, self._sigma, depth.shape), -self._clip, self._clip)
         valid = np.isfinite(depth) & (depth > 0)
         out = output.get_mutable_value()
@@ -236,7 +237,7 @@ def _actuator_of(plant: MultibodyPlant, joint):
 
 
 def _add_camera(builder: DiagramBuilder, plant: MultibodyPlant, scene_graph: SceneGraph,
-                camera: RgbdCameraConfig, seed: int) -> str:
+                camera: RgbdCameraConfig, seed: int, time_origin: float) -> str:
     config = camera.config
     name = config.name
     if not scene_graph.HasRenderer(config.renderer_name):
@@ -255,7 +256,7 @@ def _add_camera(builder: DiagramBuilder, plant: MultibodyPlant, scene_graph: Sce
     depth_port = sensor.depth_image_32F_output_port()
     if camera.depth_noise.sigma > 0:
         noise = builder.AddNamedSystem(f"{name}.depth_noise", DepthNoise(
-            config.width, config.height, camera.depth_noise.sigma, camera.depth_noise.clip, seed))
+            config.width, config.height, camera.depth_noise.sigma, camera.depth_noise.clip, seed, time_origin))
         builder.Connect(depth_port, noise.get_input_port())
         depth_port = noise.get_output_port()
     pose = builder.AddNamedSystem(f"{name}.pose", CameraPose(depth_camera.core().sensor_pose_in_camera_body()))
@@ -278,8 +279,12 @@ def _add_camera(builder: DiagramBuilder, plant: MultibodyPlant, scene_graph: Sce
     return name
 
 
-def make_station(scenario: Scenario, meshcat: Meshcat | None = None) -> Station:
-    """Builds the station diagram for `scenario`; visualises in `meshcat` when given."""
+def make_station(scenario: Scenario, meshcat: Meshcat | None = None, time_origin: float = 0.0) -> Station:
+    """Builds the station diagram for `scenario`; visualises in `meshcat` when given.
+
+    `time_origin` [s] is the simulated time at which this station starts (e.g. one attempt of many
+    recorded into one Meshcat animation); the sensor noise depends on the time since then.
+    """
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
     parser = Parser(plant)
@@ -324,7 +329,7 @@ def make_station(scenario: Scenario, meshcat: Meshcat | None = None) -> Station:
     builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
     builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
 
-    camera_names = [_add_camera(builder, plant, scene_graph, cam, scenario.random_seed)
+    camera_names = [_add_camera(builder, plant, scene_graph, cam, scenario.random_seed, time_origin)
                     for cam in scenario.cameras]
     if meshcat is not None:
         ApplyVisualizationConfig(scenario.visualization, builder, meshcat=meshcat)

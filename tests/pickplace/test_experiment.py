@@ -17,7 +17,10 @@ CAUSES = {"success", "no_grasp_on_target", "none_feasible", "planning_failed", "
 @pytest.fixture(scope="module")
 def smoke_run(repo, tmp_path_factory):
     out = tmp_path_factory.mktemp("results") / "antipodal"
-    rows = run_experiment(repo / "scenarios" / "experiment_smoke.yaml", "antipodal", out, executor="serial")
+    record_dir = out.parent / "recordings"
+    record_dir.mkdir()
+    rows = run_experiment(repo / "scenarios" / "experiment_smoke.yaml", "antipodal", out, executor="serial",
+                          record_dir=record_dir)
     return out, rows
 
 
@@ -37,6 +40,12 @@ def test_protocol_and_results_file(smoke_run):
         assert r["success"] == (r["cause"] == "success")
         assert r["target"] not in r["poses_after"] or not r["success"]  # a picked object left the table
         assert r["record"]["timings"]["perceive"] > 0
+
+
+def test_scene_playback_is_recorded(smoke_run):
+    out, rows = smoke_run
+    html = (out.parent / "recordings" / "smoke.html").read_text()
+    assert len(html) > 1_000_000 and "<html" in html
 
 
 def test_first_target_is_picked(smoke_run):
