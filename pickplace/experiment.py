@@ -283,9 +283,14 @@ def append_result(path: Path, row: dict) -> None:
 def _scene_task(task):
     """One scene in a worker process: results go to the scene's own JSONL file."""
     scene_path, scene_index, generator, config, out_dir, record_dir = task
-    logging.basicConfig(level=logging.WARNING)
+    logging.getLogger("drake").setLevel(logging.WARNING)  # the collision checker's per-attempt notices
     results = out_dir / "attempts" / f"{Path(scene_path).stem}.jsonl"
-    run_scene(Path(scene_path), scene_index, generator, config, results, record_dir)
+
+    def progress(row):
+        print(f"{generator} {row['scene']} {row['target']} attempt {row['attempt']}: {row['cause']} "
+              f"({row['wall_time']:.0f} s wall, {row['sim_time']:.0f} s simulated)", flush=True)
+
+    run_scene(Path(scene_path), scene_index, generator, config, results, record_dir, progress=progress)
     return str(results)
 
 
