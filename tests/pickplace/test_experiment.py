@@ -95,6 +95,21 @@ def test_same_seed_same_outcome(smoke_run, repo):
         np.testing.assert_allclose(again["poses_after"][name], first["poses_after"][name], atol=1e-4)
 
 
+def test_ray_executor_runs_the_protocol(tmp_path, repo):
+    """The same protocol through Ray tasks (a local Ray instance): a target outside the camera's view
+    is reported as not visible, twice (two attempts), without simulating a motion."""
+    pytest.importorskip("ray")
+    scene = (repo / "scenarios" / "smoke.yaml").read_text()
+    scene = scene.replace("[0.55, 0.10, 0.0005]", "[1.00, 0.72, 0.0005]").replace(
+        "targets: [tomato_soup_can, sugar_box]", "targets: [tomato_soup_can]")
+    (tmp_path / "hidden.yaml").write_text(scene)
+    (tmp_path / "experiment.yaml").write_text("scenes: [hidden.yaml]\nmax_attempts: 2\nseed: 1\n")
+    rows = run_experiment(tmp_path / "experiment.yaml", "antipodal", tmp_path / "out", workers=1, executor="ray")
+    assert [(r["target"], r["attempt"], r["cause"]) for r in rows] == \
+        [("tomato_soup_can", 1, "target_not_visible"), ("tomato_soup_can", 2, "target_not_visible")]
+    assert read_results(tmp_path / "out" / "attempts.jsonl") == rows
+
+
 def test_bad_experiment_file(tmp_path):
     path = tmp_path / "e.yaml"
     path.write_text("scenes: [nope.yaml]\n")
