@@ -31,7 +31,9 @@ from pickplace.station import (
     FINGER_JOINTS,
     MAX_HAND_WIDTH,
     add_model_packages,
+    bin_parts,
     bin_sdf,
+    table_box,
     table_sdf,
 )
 
@@ -160,21 +162,14 @@ class PlanningScene:
 
 
 def _box_poses_of_sdf_parts(table: TableConfig, bin_config: BinConfig | None, X_WBin) -> list[StaticBox]:
-    boxes = []
-    x, y, t = table.size
+    """The station's table and bin boxes (station.table_box, station.bin_parts) as StaticBoxes in W."""
+    center, size = table_box(table)
     X = np.eye(4)
-    X[:3, 3] = [table.center_xy[0], table.center_xy[1], table.top_z - t / 2]
-    boxes.append(StaticBox("table", "table", X, np.array([x, y, t], float)))
+    X[:3, 3] = center
+    boxes = [StaticBox("table", "table", X, np.array(size, float))]
     if bin_config is not None and bin_config.enabled:
-        ix, iy, h = bin_config.inner_size
-        w = bin_config.wall_thickness
-        parts = [("floor", [0, 0, w / 2], [ix + 2 * w, iy + 2 * w, w]),
-                 ("wall_px", [(ix + w) / 2, 0, h / 2 + w / 2], [w, iy + 2 * w, h + w]),
-                 ("wall_nx", [-(ix + w) / 2, 0, h / 2 + w / 2], [w, iy + 2 * w, h + w]),
-                 ("wall_py", [0, (iy + w) / 2, h / 2 + w / 2], [ix, w, h + w]),
-                 ("wall_ny", [0, -(iy + w) / 2, h / 2 + w / 2], [ix, w, h + w])]
         X_WB = X_WBin.GetAsMatrix4()
-        for name, c, s in parts:  # same layout as station.bin_sdf
+        for name, c, s in bin_parts(bin_config):
             X_BP = np.eye(4)
             X_BP[:3, 3] = c
             boxes.append(StaticBox(f"bin_{name}", "bin", X_WB @ X_BP, np.array(s, float)))

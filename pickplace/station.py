@@ -170,26 +170,37 @@ def _box_link_elements(name: str, center, size, friction: float, color) -> str:
       </collision>"""
 
 
+def table_box(table: TableConfig) -> tuple[list[float], list[float]]:
+    """(centre in world, size) of the table box [m]: its top face is at z = table.top_z."""
+    x, y, t = table.size
+    return [table.center_xy[0], table.center_xy[1], table.top_z - t / 2], [x, y, t]
+
+
+def bin_parts(bin_config: BinConfig) -> list[tuple[str, list[float], list[float]]]:
+    """(name, centre in the bin frame, size) of the bin's floor and four walls [m]; the bin frame's
+    origin is at the centre of the floor's bottom face."""
+    ix, iy, h = bin_config.inner_size
+    w = bin_config.wall_thickness
+    return [("floor", [0, 0, w / 2], [ix + 2 * w, iy + 2 * w, w]),
+            ("wall_px", [(ix + w) / 2, 0, h / 2 + w / 2], [w, iy + 2 * w, h + w]),
+            ("wall_nx", [-(ix + w) / 2, 0, h / 2 + w / 2], [w, iy + 2 * w, h + w]),
+            ("wall_py", [0, (iy + w) / 2, h / 2 + w / 2], [ix, w, h + w]),
+            ("wall_ny", [0, -(iy + w) / 2, h / 2 + w / 2], [ix, w, h + w])]
+
+
 def table_sdf(table: TableConfig) -> str:
     """A static box whose top face is at z = table.top_z."""
-    x, y, t = table.size
-    center = [table.center_xy[0], table.center_xy[1], table.top_z - t / 2]
+    center, size = table_box(table)
     return f"""<?xml version="1.0"?>
 <sdf version="1.9" xmlns:drake="http://drake.mit.edu"><model name="table"><static>true</static>
-  <link name="table">{_box_link_elements("top", center, [x, y, t], table.friction, table.color)}
+  <link name="table">{_box_link_elements("top", center, size, table.friction, table.color)}
   </link></model></sdf>"""
 
 
 def bin_sdf(bin_config: BinConfig) -> str:
-    """A static open box: floor and four walls, in the bin frame (origin at the floor's bottom centre)."""
-    ix, iy, h = bin_config.inner_size
-    w = bin_config.wall_thickness
-    parts = [("floor", [0, 0, w / 2], [ix + 2 * w, iy + 2 * w, w]),
-             ("wall_px", [(ix + w) / 2, 0, h / 2 + w / 2], [w, iy + 2 * w, h + w]),
-             ("wall_nx", [-(ix + w) / 2, 0, h / 2 + w / 2], [w, iy + 2 * w, h + w]),
-             ("wall_py", [0, (iy + w) / 2, h / 2 + w / 2], [ix, w, h + w]),
-             ("wall_ny", [0, -(iy + w) / 2, h / 2 + w / 2], [ix, w, h + w])]
-    elements = "".join(_box_link_elements(n, c, s, bin_config.friction, bin_config.color) for n, c, s in parts)
+    """A static open box: floor and four walls (`bin_parts`), welded at bin_config.X_WB."""
+    elements = "".join(_box_link_elements(n, c, s, bin_config.friction, bin_config.color)
+                       for n, c, s in bin_parts(bin_config))
     return f"""<?xml version="1.0"?>
 <sdf version="1.9" xmlns:drake="http://drake.mit.edu"><model name="bin">
   <link name="bin">{elements}
