@@ -12,8 +12,7 @@ centre of mass. SAP, 2 ms step.
 
 Phases: open at ``opening`` (0.1 s), close (0.5 s), then a pull of 1 g along each of +-x_G, +-y_G, +-z_G
 (0.25 s each, in that order, starting with -z_G: out of the hand). Held = the object's centre of mass moved
-less than 2 cm in the hand frame since the end of the closing phase, and the fingers did not close
-completely (opening > 2 mm).
+less than 2 cm in the hand frame since the end of the closing phase, through all six pulls.
 """
 
 from __future__ import annotations
@@ -183,8 +182,9 @@ def simulate_grasp(rig: GraspRig, X_OG: np.ndarray, opening: float) -> dict:
         if disp > HOLD_TOLERANCE:
             held = False
             break
+    # (no test of the final opening: a 2-3 mm cup wall squeezes the compliant pads to ~1 mm, and an object
+    # that is not gripped leaves the hand within the first pull anyway: 1 g for 0.25 s is 30 cm)
     final_opening = float(left.get_translation(plant_context) - right.get_translation(plant_context))
-    held = held and final_opening > 0.002
     return {"held": bool(held), "displacement": disp, "final_opening": final_opening}
 
 
