@@ -1,0 +1,78 @@
+"""The pick sequencer alone: a LeafSystem driven by fixed inputs (a rendered demo view), no robot simulated."""
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+
+from grasping.types import GraspSet
+from pickplace.planning_scene import make_planning_scene
+from pickplace.scenario import load_scenario
+from pickplace.sequencer import OPEN_WIDTH, Mode, PickSequencer, make_grasp_generator
+from pickplace.simulation import hold_initial_configuration
+from pickplace.station import make_station
+
+
+@pytest.fixture(scope="module")
+def view(demo_path):
+    """The demo's camera outputs and robot state, evaluated once."""
+    scenario = load_scenario(demo_path)
+    station = make_station(scenario)
+    context = station.diagram.CreateDefaultContext()
+    hold_initial_configuration(station, context)
+    d = station.diagram
+    ports = {name: d.GetOutputPort(name).Eval(context) for name in
+             ("arm.state", "hand.state", "camera0.point_cloud_C", "camera0.label_image", "camera0.X_WC")}
+    labels = {n: int(station.object_body(n).index()) for n in station.objects}
+    return scenario, ports, labels, make_planning_scene(scenario)
+
+
+def run(view, generate, target="tomato_soup_can", label=None, until=0.2):
+    scenario, ports, labels, scene = view
+    sequencer = PickSequencer(scene, generate, target, labels[target] if label is None else label,
+                              scenario.robot.initial_positions, scenario.planner, seed=2)
+    simulator = Simulator(sequencer)
+    context = simulator.get_mutable_context()
+    for port, name in [("arm.state", "arm.state"), ("hand.state", "hand.state"),
+                       ("point_cloud_C", "camera0.point_cloud_C"), ("label_image", "camera0.label_image"),
+                       ("X_WC", "camera0.X_WC")]:
+        sequencer.GetInputPort(port).FixValue(context, ports[name])
+    simulator.AdvanceTo(until)
+    return sequencer, context
+
+
+def test_no_grasp_on_the_target_ends_the_attempt(view):
+    scenario = view[0]
+    calls = []
+
+    def generate(points_C, segments, seed):
+        calls.append((len(points_C), int((segments == 0).sum()), seed))
+        return GraspSet.empty("C")
+
+    sequencer, context = run(view, generate)
+    record = sequencer.GetOutputPort("record").Eval(context)
+    assert record.cause == "no_grasp_on_target" and sequencer.is_done(context)
+    assert len(calls) == 1 and calls[0][1] == record.visible_points > 500 and calls[0][2] == 2
+    q_d = sequencer.GetOutputPort("arm.desired_state").Eval(context)
+    np.testing.assert_allclose(q_d[:7], scenario.robot.initial_positions, atol=1e-9)  # holds still
+    np.testing.assert_allclose(q_d[7:], 0.0)
+    assert sequencer.GetOutputPort("hand.width").Eval(context)[0] == OPEN_WIDTH
+
+
+def test_target_out_of_view(view):
+    sequencer, context = run(view, lambda *a, **k: pytest.fail("nothing to generate from"), label=12345)
+    assert sequencer.GetOutputPort("record").Eval(context).cause == "target_not_visible"
+
+
+def test_plans_and_starts_the_approach(view):
+    scenario, ports, labels, scene = view
+    generate = make_grasp_generator(scenario.grasp_generator, "antipodal")
+    sequencer, context = run(view, generate, target="apple", until=0.5)
+    record = sequencer.GetOutputPort("record").Eval(context)
+    assert record.grasps > 0 and record.feasible > 0 and record.plans_tried >= 1, record
+    assert sequencer._state(context).mode == Mode.TO_GRASP
+    assert record.lift_height >= scenario.planner.lift_height
+    # The arm command follows the planned trajectory away from home; the hand opens to width + margin.
+    q_d = sequencer.GetOutputPort("arm.desired_state").Eval(context)
+    assert np.linalg.norm(q_d[:7] - scenario.robot.initial_positions) > 1e-3
+    assert np.linalg.norm(q_d[7:]) > 1e-3
+    width = sequencer.GetOutputPort("hand.width").Eval(context)[0]
+    assert width == pytest.approx(min(OPEN_WIDTH, record.grasp["width"] + scenario.planner.width_margin))
