@@ -1,5 +1,7 @@
 """The executor gives the same results serially and with 1 or 2 local worker processes."""
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -40,5 +42,15 @@ def test_annotation_identical_with_one_and_two_workers(tmp_path):
 
 
 @pytest.mark.skipif(not ray_available(), reason="ray is not installed")
-def test_ray_executor_agrees():
-    assert dict(map_tasks(_square, range(5), "ray", workers=2)) == {i: i * i for i in range(5)}
+def test_ray_executor_agrees(tmp_path):
+    # ray workers import the task function: use functions of installed packages
+    items = list(range(-3, 3))
+    assert dict(map_tasks(abs, items, "ray", workers=2)) == dict(map_tasks(abs, items, "serial"))
+    ids = [object_id("train", i) for i in (0, 4)]
+    out = {}
+    for executor in ("serial", "ray"):
+        task = functools.partial(annotate_cached, cache=tmp_path / executor, n_samples=150, n_approach=4)
+        paths = dict(map_tasks(task, ids, executor, workers=2))
+        out[executor] = [Annotation.load(paths[i]) for i in range(len(ids))]
+    for a, b in zip(out["serial"], out["ray"]):
+        assert np.array_equal(a.X, b.X) and np.array_equal(a.positive, b.positive)
