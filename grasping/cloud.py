@@ -53,3 +53,75 @@ def estimate_normals(points: np.ndarray, k: int = 16, viewpoint: np.ndarray | No
     flip = (normals * towards).sum(axis=1) < 0
     normals[flip] *= -1
     return normals
+
+
+def voxel_downsample(points: np.ndarray, voxel: float, labels: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """The centroid of the points in each occupied cube of edge ``voxel`` (m).
+
+    With ``labels`` (N,) ints, points of different labels never share a voxel. Returns the centroids
+    (M, 3), their labels (M,) (or None) and the number of points behind each (M,), in the order of
+    increasing voxel key (deterministic).
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if voxel <= 0:
+        raise ValueError(f"voxel must be > 0, got {voxel}")
+    if len(points) == 0:
+        return points.copy(), None if labels is None else np.zeros(0, np.int64), np.zeros(0, np.int64)
+    ijk = np.floor(points / voxel).astype(np.int64)
+    ijk -= ijk.min(axis=0)
+    dims = ijk.max(axis=0) + 1
+    key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    if labels is not None:
+        lab = np.asarray(labels, dtype=np.int64)
+        values, lab_idx = np.unique(lab, return_inverse=True)
+        key = key * len(values) + lab_idx
+    _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    sums = np.stack([np.bincount(inverse, points[:, i], len(counts)) for i in range(3)], axis=1)
+    centroids = sums / counts[:, None]
+    out_labels = None
+    if labels is not None:
+        out_labels = np.empty(len(counts), np.int64)
+        out_labels[inverse] = lab
+    return centroids, out_labels, counts
+
+
+def fit_plane(points: np.ndarray, threshold: float = 0.004, iterations: int = 200, seed: int = 0,
+              accept=None) -> tuple[np.ndarray, float, np.ndarray] | None:
+    """RANSAC plane through ``points`` (N, 3), refined by PCA of its inliers.
+
+    Returns (unit normal n (3,), offset c, inlier mask (N,)) of the plane n.x = c with the most points
+    within ``threshold`` (m), or None for fewer than 3 points. ``accept(normals (K, 3), offsets (K,))``
+    may veto hypotheses (returns a (K,) bool mask); the sign of n is that of the hypothesis.
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(points) < 3:
+        return None
+    rng = np.random.default_rng(seed)
+    tri = points[rng.integers(0, len(points), (iterations, 3))]
+    normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    norm = np.linalg.norm(normals, axis=1)
+    ok = norm > 1e-12
+    normals, tri = normals[ok] / norm[ok, None], tri[ok]
+    if len(normals) == 0:
+        return None
+    offsets = np.einsum("ki,ki->k", normals, tri[:, 0])
+    if accept is not None:
+        keep = np.asarray(accept(normals, offsets), dtype=bool)
+        normals, offsets = normals[keep], offsets[keep]
+        if len(normals) == 0:
+            return None
+    counts = np.zeros(len(normals), np.int64)
+    for start in range(0, len(normals), 32):       # (32, N) distance blocks
+        block = np.abs(points @ normals[start:start + 32].T - offsets[start:start + 32])
+        counts[start:start + 32] = (block < threshold).sum(axis=0)
+    best = int(counts.argmax())
+    n, c = normals[best], offsets[best]
+    inliers = np.abs(points @ n - c) < threshold
+    if inliers.sum() >= 3:
+        centre = points[inliers].mean(axis=0)
+        _, vectors = np.linalg.eigh(np.cov((points[inliers] - centre).T))
+        refined = vectors[:, 0] * np.sign(vectors[:, 0] @ n or 1.0)
+        n, c = refined, float(refined @ centre)
+        inliers = np.abs(points @ n - c) < threshold
+    return n, float(c), inliers

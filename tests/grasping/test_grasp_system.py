@@ -78,7 +78,7 @@ def test_segments_port_is_optional_and_passed_through():
 
 @pytest.mark.parametrize("make", [lambda cfg: ContactGraspNetGenerator(ContactGraspNet(cfg), score_threshold=0.0,
                                                                      fallback_threshold=0.0),
-                                  lambda cfg: AntipodalGenerator(n_contacts=300)])
+                                  lambda cfg: AntipodalGenerator(n_samples=32)])
 def test_real_generators_in_a_diagram(make, small_config, scene_cloud):
     builder = DiagramBuilder()
     system = builder.AddSystem(GraspGeneratorSystem(make(small_config())))
