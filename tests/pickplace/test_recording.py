@@ -43,11 +43,12 @@ def test_recording_is_a_self_contained_animation(recording):
 
 
 def screenshot(html_path, png_path, user_dir):
-    cmd = [CHROMIUM, "--headless", "--no-sandbox", "--use-gl=swiftshader", "--enable-unsafe-swiftshader",
+    # WebGL through ANGLE's SwiftShader backend: "--use-gl=swiftshader" hangs Debian's Chromium 156.0.8078.149.
+    cmd = [CHROMIUM, "--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
            "--disable-quic", "--no-first-run", "--disable-background-networking", "--disable-component-update",
            "--disable-sync", f"--user-data-dir={user_dir}", "--window-size=960,720",
-           "--virtual-time-budget=15000", f"--screenshot={png_path}", f"file://{html_path}"]
-    subprocess.run(cmd, check=True, capture_output=True, timeout=400)
+           "--virtual-time-budget=8000", f"--screenshot={png_path}", f"file://{html_path}"]
+    subprocess.run(cmd, check=True, capture_output=True, timeout=180)
     return np.asarray(Image.open(png_path).convert("RGB"), dtype=float)
 
 
