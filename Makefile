@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= out
 
-.PHONY: demo test bench install clean system-deps
+.PHONY: demo test bench install clean system-deps train-data train evaluate ship
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "Python >= 3.11 is required (found %s)" % sys.version.split()[0])'
@@ -42,3 +42,22 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache
+
+# Contact-GraspNet training pipeline (README: "Training Contact-GraspNet"); every step resumes.
+GEN := $(BIN)/python -m grasping.data.generate
+train-data: $(STAMP)
+	$(GEN) annotate --split train --count 1200 --workers 2
+	$(GEN) annotate --split heldout --count 150 --workers 2
+	$(GEN) scenes --split heldout --objects 150 --count 40 --out .cache/grasping/datasets/heldout --workers 2
+	$(GEN) scenes --split train --objects 1200 --count 2000 --out .cache/grasping/datasets/train --workers 2
+
+train: $(STAMP)
+	$(BIN)/python -m grasping.train --config grasping/configs/cpu_small.yaml
+
+evaluate: $(STAMP)
+	$(BIN)/python -m grasping.evaluate --checkpoint .cache/grasping/runs/cpu_small/checkpoint_last.pt \
+	  --data .cache/grasping/datasets/heldout --scenes 20 --out out/eval
+
+ship:
+	mkdir -p models/contact_graspnet
+	cp .cache/grasping/runs/cpu_small/checkpoint_last.pt models/contact_graspnet/contact_graspnet.pt
