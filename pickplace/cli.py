@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import sys
 import time
@@ -58,19 +59,23 @@ def _experiment(args: argparse.Namespace) -> int:
         record_dir = args.record / generator if args.record else None
         if record_dir:
             record_dir.mkdir(parents=True, exist_ok=True)
+        n_before = len(read_results(out_dir / "attempts.jsonl"))
         rows[generator] = run_experiment(args.experiment, generator, out_dir, workers=args.workers,
                                          executor=args.executor, record_dir=record_dir)
-        walls[generator] = time.perf_counter() - t0
-        (out_dir / "wall_time.json").write_text(f'{{"seconds": {walls[generator]:.1f}, "workers": {args.workers}}}\n')
+        _add_wall_time(out_dir / "wall_time.json", time.perf_counter() - t0, len(rows[generator]) - n_before,
+                       args.workers)
         summaries[generator] = summarize(rows[generator], targets)
         t = summaries[generator]["total"]
         print(f"{generator}: success {100 * t['success_rate']:.1f} % ({t['success']}/{t['targets']}), first attempt "
-              f"{100 * t['first_attempt_rate']:.1f} %, {t['attempts']} attempts, {walls[generator] / 60:.1f} min")
+              f"{100 * t['first_attempt_rate']:.1f} %, {t['attempts']} attempts, "
+              f"{(time.perf_counter() - t0) / 60:.1f} min in this run")
     # Report every generator that has results in the output folder, not only this run's.
     for d in sorted(p for p in out_root.iterdir() if (p / "attempts.jsonl").is_file()):
         if d.name not in summaries:
             rows[d.name] = read_results(d / "attempts.jsonl")
             summaries[d.name] = summarize(rows[d.name], targets)
+        if (d / "wall_time.json").is_file():
+            walls[d.name] = json.loads((d / "wall_time.json").read_text())["seconds"]
     visible = {}
     scenes_csv = Path(args.experiment).resolve().parent / "scenes.csv"
     if scenes_csv.is_file():
@@ -79,6 +84,19 @@ def _experiment(args: argparse.Namespace) -> int:
     report = write_report(out_root, summaries, rows, visible, walls, commit)
     print(f"report: {report}")
     return 0
+
+
+def _add_wall_time(path: Path, seconds: float, new_attempts: int, workers: int) -> None:
+    """Accumulate in `path` the wall time (s) of the invocations that ran attempts (a resumed run adds its
+    share; one that only found finished attempts adds nothing)."""
+    record = json.loads(path.read_text()) if path.is_file() else {"seconds": 0.0}
+    record.setdefault("attempts", 0)
+    record.setdefault("runs", [])
+    if new_attempts > 0:
+        record["seconds"] = round(record["seconds"] + seconds, 1)
+        record["attempts"] += new_attempts
+        record["runs"].append({"seconds": round(seconds, 1), "attempts": new_attempts, "workers": workers})
+        path.write_text(json.dumps(record) + "\n")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,6 +1,9 @@
-"""`pickplace run`: exit codes and messages a user sees."""
+"""`pickplace run` and `pickplace experiment`: exit codes, messages and records a user sees."""
+import json
 import subprocess
 import sys
+
+import pytest
 
 from pickplace.cli import main
 
@@ -26,3 +29,16 @@ def test_run_prints_real_time_factor(tmp_path):
     assert result.returncode == 0, result.stderr[-1000:]
     assert "simulated 0.10 s in" in result.stdout and "real-time factor" in result.stdout
     assert "sim s" in result.stderr  # the progress bar counts simulated seconds
+
+
+def test_experiment_wall_time_accumulates_over_resumed_runs(tmp_path):
+    from pickplace.cli import _add_wall_time
+
+    path = tmp_path / "wall_time.json"
+    _add_wall_time(path, 600.0, 30, 2)
+    _add_wall_time(path, 5.0, 0, 2)        # a rerun that only found finished attempts
+    _add_wall_time(path, 300.4, 21, 1)     # the interrupted run resumed
+    record = json.loads(path.read_text())
+    assert record["seconds"] == pytest.approx(900.4)
+    assert record["attempts"] == 51
+    assert [r["workers"] for r in record["runs"]] == [2, 1]
