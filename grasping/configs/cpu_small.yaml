@@ -1,4 +1,4 @@
-# Contact-GraspNet sized for a 2-core CPU (about 1.5 hours): half-width MLPs, 8192 input points,
+# Contact-GraspNet sized for a 2-core CPU (about 75 minutes at 2.2 it/s): half-width MLPs, 8192 input points,
 # 1024 contact candidates, [16, 32, 64] neighbours per branch (grasping.train PRESETS["cpu_small"]).
 # Data: python -m grasping.data.generate annotate --split train --count 1200
 #       python -m grasping.data.generate annotate --split heldout --count 150
@@ -17,7 +17,7 @@ data:
   val_views: 16
 optim:
   batch_size: 1
-  iterations: 8000
+  iterations: 10000
   lr: 0.001
   lr_final: 0.0001
   decay_start: 0.1
