@@ -33,6 +33,7 @@ from pickplace.station import (
     add_model_packages,
     bin_parts,
     bin_sdf,
+    load_robot,
     table_box,
     table_sdf,
 )
@@ -218,15 +219,7 @@ def make_planning_scene(scenario: Scenario | None = None, *, obstacles: list[Box
     parser = builder.parser()
     add_model_packages(parser)
     parser.SetAutoRenaming(True)
-    model = scenario.robot.model
-    if model.startswith("package://"):
-        (robot,) = parser.AddModels(url=model)
-    else:
-        from pathlib import Path
-        path = Path(model).expanduser()
-        (robot,) = parser.AddModels(str(path if path.is_absolute() else scenario.base_dir / path))
-    plant.RenameModelInstance(robot, "panda")
-    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("panda_link0", robot), X_WB)
+    robot = load_robot(plant, parser, scenario, X_WB)
     _weld_fingers(plant, robot, opening)
 
     parser.AddModelsFromString(table_sdf(table), "sdf")

@@ -210,17 +210,23 @@ def bin_sdf(bin_config: BinConfig) -> str:
 # ----------------------------------------------------------------------------------------------
 
 
-def _add_robot(plant: MultibodyPlant, parser: Parser, scenario: Scenario) -> ModelInstanceIndex:
-    robot_config = scenario.robot
-    model = robot_config.model
+def load_robot(plant: MultibodyPlant, parser: Parser, scenario: Scenario, X_WB: RigidTransform) -> ModelInstanceIndex:
+    """Parses `scenario.robot.model` (a package:// URL or a path relative to the scenario file) as the model
+    instance "panda" with its base link B welded to the world at X_WB."""
+    model = scenario.robot.model
     if model.startswith("package://"):
         (robot,) = parser.AddModels(url=model)
     else:
         path = Path(model).expanduser()
         (robot,) = parser.AddModels(str(path if path.is_absolute() else scenario.base_dir / path))
     plant.RenameModelInstance(robot, "panda")
-    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("panda_link0", robot),
-                     robot_config.X_WB.GetDeterministicValue())
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("panda_link0", robot), X_WB)
+    return robot
+
+
+def _add_robot(plant: MultibodyPlant, parser: Parser, scenario: Scenario) -> ModelInstanceIndex:
+    robot_config = scenario.robot
+    robot = load_robot(plant, parser, scenario, robot_config.X_WB.GetDeterministicValue())
     for name, q0, kp, kd in zip(ARM_JOINTS, robot_config.initial_positions, robot_config.arm_kp,
                                 robot_config.arm_kd):
         joint = plant.GetJointByName(name, robot)
