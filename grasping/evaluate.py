@@ -94,12 +94,9 @@ def load_generators(checkpoint: str | None, device: str = "cpu", baseline: bool 
 
         gens["contact_graspnet"] = ContactGraspNetGenerator.from_checkpoint(checkpoint, device=device)
     if baseline:
-        try:
-            from grasping.antipodal import AntipodalGenerator
-        except ImportError:  # hook: the baseline is written elsewhere
-            print("grasping.antipodal is not available: baseline skipped", file=sys.stderr)
-        else:
-            gens["antipodal"] = AntipodalGenerator()
+        from grasping.antipodal import AntipodalGenerator
+
+        gens["antipodal"] = AntipodalGenerator()
     return gens
 
 
