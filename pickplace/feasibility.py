@@ -9,8 +9,11 @@ cheapest checks first:
    known static scene as analytic oriented boxes (`hand_collides_with_table` / `_bin` / `_obstacle`);
 3. the same swept hand against the observed point cloud with a cKDTree
    (`hand_collides_with_cloud`; with per-point segment labels, the target's own points get the smaller
-   `target_margin`, points of the target segment between the fingers are expected, points of another segment there give `other_object_between_fingers`,
-   and the lift is checked against the other segments: `lift_collides_with_cloud`);
+   `target_margin`, points of the target segment between the fingers are expected, points of another
+   segment there give `other_object_between_fingers`, and the lift is checked against the other
+   segments: `lift_collides_with_cloud`); with `open_wide_retry`, a grasp whose hand hits the cloud is
+   checked once more with the hand fully open (a predicted width that is too small puts a finger inside
+   the object), and keeps that opening (`GraspCandidate.opening`) if it passes;
 4. only for survivors, in score order: Drake InverseKinematics to the grasp (seeded from the current
    and the nominal configuration, cost: joint distance from the current one), then to the pre-grasp
    and lift poses seeded from the grasp solution, joint limits enforced (`ik_failed_grasp`,
@@ -367,6 +370,11 @@ def filter_grasps(scene: PlanningScene, grasps, q_current, cloud=None, *, segmen
     for i in order:
         c = candidates[i]
         reason = _cheap_checks(c, scene, scene_cloud, config, shapes, shoulder_W)
+        if reason is Reason.HAND_COLLIDES_WITH_CLOUD and config.open_wide_retry and c.opening < MAX_OPENING:
+            narrow, c.opening = c.opening, MAX_OPENING
+            reason = _cheap_checks(c, scene, scene_cloud, config, shapes, shoulder_W)
+            if reason is not None:
+                c.opening, reason = narrow, Reason.HAND_COLLIDES_WITH_CLOUD
         c.reason = reason if reason is not None else Reason.NOT_EVALUATED
         if reason is None:
             survivors.append(c)

@@ -151,6 +151,7 @@ class PlannerConfig:
     hand_margin: float = 0.004  # [m] hand boxes grown by this for the point-cloud check
     target_margin: float = 0.0  # [m] the same for points of the grasped segment (when labels are known)
     width_margin: float = 0.01  # [m] the open hand is checked at grasp width + this (capped at 0.08)
+    open_wide_retry: bool = True  # a grasp whose open hand hits the cloud is checked again fully open
     static_margin: float = 0.002  # [m] hand boxes grown by this against table, bin and known boxes
     max_approach_up: float = 0.5  # largest world-z component of the approach axis (0.5: 30 deg upwards)
     arm_cloud_margin: float = 0.005  # [m] arm link spheres vs cloud points

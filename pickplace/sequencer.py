@@ -289,5 +289,5 @@ class PickSequencer(LeafSystem):
         s.second = concatenate([parts["lift"].trajectory, parts["transport"].trajectory])
         s.lift_end = parts["lift"].duration
         s.trajectory_start = t
-        s.hand = min(OPEN_WIDTH, candidate.width + planner.width_margin)
+        s.hand = candidate.opening  # the opening the filter checked
         self._enter(s, Mode.TO_GRASP, t)

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform
 
-from grasping.gripper import BASELINE_DEPTH
+from grasping.gripper import BASELINE_DEPTH, MAX_OPENING
 from grasping.types import GraspSet
 from pickplace.feasibility import (
     HandShape,
@@ -76,7 +76,7 @@ CASES = [  # name, X_WG, width, expected reason
     ("through_table", top_down([0.40, -0.15, -0.02]), 0.04, Reason.HAND_COLLIDES_WITH_TABLE),
     ("finger_through_B", top_down([0.55, 0.06, 0.08]), 0.05, Reason.HAND_COLLIDES_WITH_CLOUD),
     ("B_between_fingers", top_down(B_CENTER + [0, 0, 0.03], np.pi / 2), 0.05, Reason.OTHER_OBJECT_BETWEEN_FINGERS),
-    ("too_narrow_for_A", top_down(A_CENTER + [0, 0, 0.03], np.pi / 2), 0.03, Reason.HAND_COLLIDES_WITH_CLOUD),
+    ("too_narrow_for_A", top_down(A_CENTER + [0, 0, 0.03], np.pi / 2), 0.03, Reason.FEASIBLE),  # fully open
     ("under_shelf", top_down([0.30, -0.45, 0.25]), 0.04, Reason.HAND_COLLIDES_WITH_OBSTACLE),
     ("upward_approach", np.array([[1, 0, 0, 0.4], [0, 1, 0, 0.2], [0, 0, 1, 0.3], [0, 0, 0, 1.0]]), 0.04,
      Reason.APPROACH_FROM_BELOW),
@@ -242,3 +242,17 @@ def test_drake_point_cloud_input(scene, cloud):
     from_numpy = filter_grasps(scene, X, scene.q_nominal, points)
     from_drake = filter_grasps(scene, X, scene.q_nominal, pc)
     assert from_numpy.reasons == from_drake.reasons
+
+
+def test_too_narrow_width_is_retried_fully_open(scene, cloud, filtered):
+    """A 3 cm width on the 5 cm box puts a finger inside it; the hand fully open clears it."""
+    names = [c[0] for c in CASES]
+    assert filtered.candidates[names.index("too_narrow_for_A")].opening == MAX_OPENING
+    assert filtered.candidates[names.index("top_down_on_A")].opening == pytest.approx(0.06)  # 5 cm + 1 cm
+    assert filtered.candidates[names.index("finger_through_B")].opening == pytest.approx(0.06)  # still rejected
+    points, segments = cloud
+    X = top_down(A_CENTER + [0, 0, 0.03], np.pi / 2)[None]
+    grasps = GraspSet(X, np.array([0.03]), np.ones(1), X[:, :3, 3], np.array([1]), "W")
+    strict = filter_grasps(scene, grasps, scene.q_nominal, points, segments=segments,
+                           config=PlannerConfig(open_wide_retry=False))
+    assert strict.reasons == [Reason.HAND_COLLIDES_WITH_CLOUD.value]
