@@ -44,7 +44,6 @@ def _run(args: argparse.Namespace) -> int:
 
 def _experiment(args: argparse.Namespace) -> int:
     import csv
-    import subprocess
 
     from pickplace.experiment import load_experiment, read_results, run_experiment, summarize
     from pickplace.report import write_report
@@ -80,10 +79,18 @@ def _experiment(args: argparse.Namespace) -> int:
     scenes_csv = Path(args.experiment).resolve().parent / "scenes.csv"
     if scenes_csv.is_file():
         visible = {(r["scene"], r["target"]): float(r["visible_fraction"]) for r in csv.DictReader(open(scenes_csv))}
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-    report = write_report(out_root, summaries, rows, visible, walls, commit)
+    report = write_report(out_root, summaries, rows, visible, walls, _commits(rows))
     print(f"report: {report}")
     return 0
+
+
+def _commits(rows: dict[str, list[dict]]) -> str:
+    """The code version(s) behind the attempts, as the report states them."""
+    per_generator = {g: sorted({r.get("commit") or "unrecorded" for r in rs}) for g, rs in rows.items()}
+    every = sorted({c for cs in per_generator.values() for c in cs})
+    if len(every) == 1:
+        return every[0]
+    return "; ".join(f"{g}: {', '.join(cs)}" for g, cs in per_generator.items())
 
 
 def _add_wall_time(path: Path, seconds: float, new_attempts: int, workers: int) -> None:

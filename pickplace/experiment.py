@@ -14,6 +14,7 @@ JSONL file, including the object poses it left behind; rerunning resumes from th
 
 import json
 import logging
+import subprocess
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,6 +41,20 @@ class ExperimentConfig:
     max_attempts: int = 2
     max_attempt_time: float = 60.0  # [s] simulated, per attempt
     seed: int = 0
+
+
+def code_version() -> str:
+    """Short git commit of the code that runs ("-dirty" with uncommitted changes to tracked files), or ""
+    outside a git checkout. Every attempt row records it."""
+    repo = Path(__file__).resolve().parents[1]
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=repo, capture_output=True, text=True,
+                              check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=repo,
+                               capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return ""
+    return head + ("-dirty" if dirty else "")
 
 
 def load_experiment(path: str | Path) -> tuple[ExperimentConfig, list[Path]]:
@@ -212,8 +227,9 @@ def initial_poses(scenario: Scenario) -> dict[str, list[float]]:
 
 
 def run_scene(scene_path: Path, scene_index: int, generator: str, config: ExperimentConfig, results: Path,
-              record_dir: Path | None = None, progress=None) -> list[dict]:
-    """Runs (or resumes) the protocol on one scene; appends each attempt to `results` (JSONL)."""
+              record_dir: Path | None = None, progress=None, commit: str = "") -> list[dict]:
+    """Runs (or resumes) the protocol on one scene; appends each attempt to `results` (JSONL), tagged with
+    the code's `commit`."""
     scenario = load_scenario(scene_path)
     scene_name = scene_path.stem
     done = [r for r in read_results(results) if r["scene"] == scene_name]
@@ -245,6 +261,7 @@ def run_scene(scene_path: Path, scene_index: int, generator: str, config: Experi
                 clock += float(np.ceil(result.sim_time)) + 1.0
             row = result.to_json()
             row["generator"] = generator
+            row["commit"] = commit
             append_result(results, row)
             out.append(row)
             poses = result.poses_after
@@ -282,7 +299,7 @@ def append_result(path: Path, row: dict) -> None:
 
 def _scene_task(task):
     """One scene in a worker process: results go to the scene's own JSONL file."""
-    scene_path, scene_index, generator, config, out_dir, record_dir = task
+    scene_path, scene_index, generator, config, out_dir, record_dir, commit = task
     logging.getLogger("drake").setLevel(logging.WARNING)  # the collision checker's per-attempt notices
     results = out_dir / "attempts" / f"{Path(scene_path).stem}.jsonl"
 
@@ -290,7 +307,7 @@ def _scene_task(task):
         print(f"{generator} {row['scene']} {row['target']} attempt {row['attempt']}: {row['cause']} "
               f"({row['wall_time']:.0f} s wall, {row['sim_time']:.0f} s simulated)", flush=True)
 
-    run_scene(Path(scene_path), scene_index, generator, config, results, record_dir, progress=progress)
+    run_scene(Path(scene_path), scene_index, generator, config, results, record_dir, progress=progress, commit=commit)
     return str(results)
 
 
@@ -303,7 +320,8 @@ def run_experiment(experiment_path: Path, generator: str, out_dir: Path, workers
 
     config, scenes = load_experiment(experiment_path)
     out_dir = Path(out_dir)
-    tasks = [(str(p), i + 1, generator, config, out_dir, record_dir) for i, p in enumerate(scenes)]
+    commit = code_version()
+    tasks = [(str(p), i + 1, generator, config, out_dir, record_dir, commit) for i, p in enumerate(scenes)]
     t0 = time.perf_counter()
     with tqdm(total=len(tasks), desc=f"{generator}: scenes", unit="scene") as bar:
         for _ in map_tasks(_scene_task, tasks, executor=executor, workers=workers):
@@ -311,6 +329,10 @@ def run_experiment(experiment_path: Path, generator: str, out_dir: Path, workers
     rows = [r for p in scenes for r in read_results(out_dir / "attempts" / f"{p.stem}.jsonl")]
     merged = out_dir / "attempts.jsonl"
     merged.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    earlier = sorted({r.get("commit", "") for r in rows} - {commit})
+    if earlier:
+        log.warning("%s: %s holds attempts of other code versions too: %s (now %s)", generator, merged,
+                    ", ".join(c or "unrecorded" for c in earlier), commit or "unknown")
     log.info("%s: %d attempts in %.0f s", generator, len(rows), time.perf_counter() - t0)
     return rows
 

@@ -74,8 +74,11 @@ def write_report(results_dir: Path, summaries: dict[str, dict], rows: dict[str, 
     (results_dir / "summary.json").write_text(json.dumps(summaries, indent=1) + "\n")
     plots = _plots(summaries, rows, results_dir)
     lines = ["# Cluttered-table pick experiment", ""]
-    if commit:
-        lines += [f"Commit `{commit}`; all generators below ran on the same scenes, seeds and protocol.", ""]
+    if commit and ";" not in commit and "," not in commit:
+        lines += [f"Code commit `{commit}` for every attempt; all generators below ran on the same scenes, seeds "
+                  "and protocol.", ""]
+    elif commit:
+        lines += [f"Attempts come from more than one code version ({commit}): compare with care.", ""]
     lines += ["| method | success | first attempt | attempts | targets |", "|---|---|---|---|---|"]
     for g, s in summaries.items():
         t = s["total"]

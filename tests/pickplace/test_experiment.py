@@ -4,8 +4,9 @@ import json
 import numpy as np
 import pytest
 
-from pickplace.experiment import (initial_poses, load_experiment, read_results, run_attempt, run_experiment,
-                                  summarize)
+from pickplace.cli import _commits
+from pickplace.experiment import (code_version, initial_poses, load_experiment, read_results, run_attempt,
+                                  run_experiment, summarize)
 from pickplace.report import write_report
 from pickplace.scenario import ScenarioError, load_scenario
 from pickplace.sequencer import make_grasp_generator
@@ -119,3 +120,16 @@ def test_bad_experiment_file(tmp_path):
     with pytest.raises(ScenarioError, match=r"max_attempt: unknown key \(did you mean 'max_attempts'"):
         load_experiment(path)
     assert read_results(tmp_path / "missing.jsonl") == []
+
+
+def test_attempts_record_the_code_version(smoke_run, tmp_path):
+    _, rows = smoke_run
+    version = code_version()
+    assert version == "" or len(version.split("-")[0]) >= 7  # a short git hash, "-dirty" when modified
+    assert {r["commit"] for r in rows} == {version}
+    assert _commits({"antipodal": rows, "contact_graspnet": rows}) == (version or "unrecorded")
+    mixed = _commits({"antipodal": rows, "contact_graspnet": [{**rows[0], "commit": "abc1234"}]})
+    assert mixed == f"antipodal: {version or 'unrecorded'}; contact_graspnet: abc1234"
+    summary = {"antipodal": summarize(rows, {"smoke": ["tomato_soup_can", "sugar_box"]})}
+    report = write_report(tmp_path, summary, {"antipodal": rows}, commit=mixed).read_text()
+    assert "more than one code version" in report and "abc1234" in report
