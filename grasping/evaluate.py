@@ -30,8 +30,15 @@ import numpy as np
 from grasping import gripper
 from grasping.data import raycast
 from grasping.data import scenes as S
-from grasping.data.annotate import (_BOX_CENTRE0, _BOX_SLOPE, FRICTION, MeshQuery, friction_ok,
-                                    hand_collision, pad_rays)
+from grasping.data.annotate import (
+    _BOX_CENTRE0,
+    _BOX_SLOPE,
+    FRICTION,
+    MeshQuery,
+    friction_ok,
+    hand_collision,
+    pad_rays,
+)
 
 COVERAGE_RADIUS = 0.02
 MIN_SEGMENT_POINTS = 50

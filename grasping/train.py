@@ -16,9 +16,7 @@ from __future__ import annotations
 import argparse
 import copy
 import csv
-import dataclasses
 import json
-import math
 import os
 import sys
 import time

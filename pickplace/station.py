@@ -24,8 +24,13 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.geometry import (CollisionFilterDeclaration, MakeRenderEngineVtk, Meshcat,
-                              RenderEngineVtkParams, SceneGraph)
+from pydrake.geometry import (
+    CollisionFilterDeclaration,
+    MakeRenderEngineVtk,
+    Meshcat,
+    RenderEngineVtkParams,
+    SceneGraph,
+)
 from pydrake.math import RigidTransform
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant

@@ -79,13 +79,19 @@ class GraspRig:
 
 
 def build_rig(obj: ProceduralObject) -> GraspRig:
-    from pydrake.geometry import (AddCompliantHydroelasticProperties, AddContactMaterial,  # noqa: F401
-                                  AddRigidHydroelasticProperties, Convex, InMemoryMesh, ProximityProperties)
     from pydrake.common import MemoryFile
-    from pydrake.multibody.parsing import Parser
-    from pydrake.multibody.plant import (AddMultibodyPlant, CoulombFriction, MultibodyPlantConfig)
-    from pydrake.multibody.tree import PdControllerGains, SpatialInertia, UnitInertia, RotationalInertia
+    from pydrake.geometry import (  # noqa: F401
+        AddCompliantHydroelasticProperties,
+        AddContactMaterial,
+        AddRigidHydroelasticProperties,
+        Convex,
+        InMemoryMesh,
+        ProximityProperties,
+    )
     from pydrake.math import RigidTransform
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlantConfig
+    from pydrake.multibody.tree import PdControllerGains, RotationalInertia, SpatialInertia
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
 

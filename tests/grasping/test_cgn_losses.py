@@ -2,8 +2,14 @@ import torch
 
 from grasping import gripper
 from grasping.contact_graspnet import representation as rep
-from grasping.contact_graspnet.losses import (GraspTargets, LossWeights, add_s_loss, contact_graspnet_loss,
-                                              control_points, score_loss)
+from grasping.contact_graspnet.losses import (
+    GraspTargets,
+    LossWeights,
+    add_s_loss,
+    contact_graspnet_loss,
+    control_points,
+    score_loss,
+)
 from grasping.contact_graspnet.model import ContactGraspNet, ContactGraspNetOutput
 
 

@@ -3,8 +3,13 @@ import dataclasses
 import pytest
 import torch
 
-from grasping.contact_graspnet.model import (Blocks, ContactGraspNet, ContactGraspNetConfig, GroupedMLP,
-                                             SetAbstractionConfig)
+from grasping.contact_graspnet.model import (
+    Blocks,
+    ContactGraspNet,
+    ContactGraspNetConfig,
+    GroupedMLP,
+    SetAbstractionConfig,
+)
 
 
 def _shapes(module):

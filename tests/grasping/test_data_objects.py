@@ -8,8 +8,15 @@ import trimesh
 import yaml
 from scipy.spatial import Delaunay
 
-from grasping.data.objects import (KINDS, fingerprint, make_object, mesh_digest, object_by_id, object_id,
-                                   stable_poses)
+from grasping.data.objects import (
+    KINDS,
+    fingerprint,
+    make_object,
+    mesh_digest,
+    object_by_id,
+    object_id,
+    stable_poses,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 N_TRAIN, N_HELDOUT = 1200, 150

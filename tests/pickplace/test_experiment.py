@@ -5,8 +5,15 @@ import numpy as np
 import pytest
 
 from pickplace.cli import _commits
-from pickplace.experiment import (code_version, initial_poses, load_experiment, read_results, run_attempt,
-                                  run_experiment, summarize)
+from pickplace.experiment import (
+    code_version,
+    initial_poses,
+    load_experiment,
+    read_results,
+    run_attempt,
+    run_experiment,
+    summarize,
+)
 from pickplace.report import write_report
 from pickplace.scenario import ScenarioError, load_scenario
 from pickplace.sequencer import make_grasp_generator
