@@ -349,7 +349,8 @@ def summarize(rows: list[dict], targets_per_scene: dict[str, list[str]]) -> dict
                 causes[r["cause"]] = causes.get(r["cause"], 0) + 1
         return {"targets": n, "success": len(picked), "first_attempt": len(first), "attempts": len(scene_rows),
                 "success_rate": len(picked) / n if n else 0.0, "first_attempt_rate": len(first) / n if n else 0.0,
-                "failure_causes": causes}
+                "failure_causes": causes,
+                "displacing_attempts": sum(bool(r.get("displaced")) for r in scene_rows)}
 
     per_scene = {s: figures([r for r in rows if r["scene"] == s], t) for s, t in targets_per_scene.items()}
     total = figures(rows, [(s, t) for s, ts in targets_per_scene.items() for t in ts])

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pickplace.experiment import DISPLACED
+
 PAPER = {"Contact-GraspNet (paper, real robot)": (90.20, 84.31, 59),
          "6-DOF GraspNet + CollisionNet (paper)": (80.39, 68.63, 67)}
 
@@ -101,6 +103,8 @@ def write_report(results_dir: Path, summaries: dict[str, dict], rows: dict[str, 
         causes = s["total"]["failure_causes"]
         lines.append(f"- {g}: " + (", ".join(f"{c} {n}" for c, n in sorted(causes.items(), key=lambda x: -x[1]))
                                    or "none"))
+    lines += ["", f"Attempts that moved another object by more than {DISPLACED * 100:g} cm (whatever their outcome): " + ", ".join(
+        f"{g} {s['total'].get('displacing_attempts', 0)} of {s['total']['attempts']}" for g, s in summaries.items()) + "."]
     lines += ["", "Causes: `no_grasp_on_target` (the generator proposed nothing on the target), `none_feasible` "
               "(every grasp rejected by IK / collision filtering), `planning_failed`, `missed` (the hand closed "
               "on nothing or lost the object while lifting), `dropped` (held after the lift, not in the bin), "

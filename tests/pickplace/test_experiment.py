@@ -81,9 +81,11 @@ def test_summary_and_report(smoke_run, repo):
     assert total["success_rate"] == pytest.approx(total["success"] / 2)
     assert total["first_attempt"] <= total["success"]
     assert sum(total["failure_causes"].values()) == len(rows) - total["success"]
+    assert total["displacing_attempts"] == sum(bool(r["displaced"]) for r in rows) <= len(rows)
     report = write_report(out.parent, {"antipodal": summary}, {"antipodal": rows})
     text = report.read_text()
     assert "| antipodal (this run) |" in text and "90.20 %" in text
+    assert f"more than 2 cm (whatever their outcome): antipodal {total['displacing_attempts']} of {len(rows)}." in text
     for png in ("success_per_scene.png", "stage_times.png"):
         assert (out.parent / png).stat().st_size > 5000
 
