@@ -118,9 +118,10 @@ def main(argv=None) -> None:
          f"median of {len(clouds)}"),
     ]
     command = "python -m pickplace.bench" + (f" --scenario {args.scenario}" if argv else "")
+    scenario_path = args.scenario.relative_to(REPO) if args.scenario.is_relative_to(REPO) else args.scenario
     lines = [SECTION, "",
              f"Measured {datetime.date.today().isoformat()} on {machine()}, drake 1.51.1,",
-             f"with `{command}` (`make bench`), scenario `{args.scenario.relative_to(REPO) if args.scenario.is_relative_to(REPO) else args.scenario}`.",
+             f"with `{command}` (`make bench`), scenario `{scenario_path}`.",
              "", "| what | figure | note |", "|---|---|---|"]
     lines += [f"| {a} | {b} | {c} |" for a, b, c in rows]
     text = "\n".join(lines) + "\n"

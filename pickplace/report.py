@@ -85,14 +85,17 @@ def write_report(results_dir: Path, summaries: dict[str, dict], rows: dict[str, 
     for g, s in summaries.items():
         t = s["total"]
         lines.append(f"| {g} (this run) | {100 * t['success_rate']:.2f} % ({t['success']}) | "
-                     f"{100 * t['first_attempt_rate']:.2f} % ({t['first_attempt']}) | {t['attempts']} | {t['targets']} |")
+                     f"{100 * t['first_attempt_rate']:.2f} % ({t['first_attempt']}) | {t['attempts']} | "
+                     f"{t['targets']} |")
     for name, (success, first, attempts) in PAPER.items():
         lines.append(f"| {name} | {success:.2f} % | {first:.2f} % | {attempts} | 51 |")
     lines.append("")
     if wall_times:
-        lines += ["Wall time of the full experiment: " + ", ".join(f"{g} {t / 60:.1f} min" for g, t in wall_times.items()),
+        lines += ["Wall time of the full experiment: "
+                  + ", ".join(f"{g} {t / 60:.1f} min" for g, t in wall_times.items()),
                   ""]
-    lines += ["## Per scene", "", "| scene | " + " | ".join(f"{g}: picked / targets (attempts)" for g in summaries) + " |",
+    lines += ["## Per scene", "",
+              "| scene | " + " | ".join(f"{g}: picked / targets (attempts)" for g in summaries) + " |",
               "|---|" + "---|" * len(summaries)]
     for scene in next(iter(summaries.values()))["scenes"]:
         cells = [f"{s['scenes'][scene]['success']} / {s['scenes'][scene]['targets']} ({s['scenes'][scene]['attempts']})"
@@ -103,8 +106,10 @@ def write_report(results_dir: Path, summaries: dict[str, dict], rows: dict[str, 
         causes = s["total"]["failure_causes"]
         lines.append(f"- {g}: " + (", ".join(f"{c} {n}" for c, n in sorted(causes.items(), key=lambda x: -x[1]))
                                    or "none"))
-    lines += ["", f"Attempts that moved another object by more than {DISPLACED * 100:g} cm (whatever their outcome): " + ", ".join(
-        f"{g} {s['total'].get('displacing_attempts', 0)} of {s['total']['attempts']}" for g, s in summaries.items()) + "."]
+    moved = ", ".join(f"{g} {s['total'].get('displacing_attempts', 0)} of {s['total']['attempts']}"
+                      for g, s in summaries.items())
+    lines += ["", f"Attempts that moved another object by more than {DISPLACED * 100:g} cm (whatever their outcome): "
+              f"{moved}."]
     lines += ["", "Causes: `no_grasp_on_target` (the generator proposed nothing on the target), `none_feasible` "
               "(every grasp rejected by IK / collision filtering), `planning_failed`, `missed` (the hand closed "
               "on nothing or lost the object while lifting), `dropped` (held after the lift, not in the bin), "

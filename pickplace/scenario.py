@@ -374,7 +374,8 @@ def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
             _fail(source, f"{key}.name", f"name '{obj.name}' is already used; names must be unique")
         names.add(obj.name)
         if not obj.model:
-            _fail(source, f"{key}.model", "expected a library object name or a path to an .sdf/.urdf/.obj/.stl/.ply file")
+            _fail(source, f"{key}.model",
+                  "expected a library object name or a path to an .sdf/.urdf/.obj/.stl/.ply file")
         try:
             check_object_model(obj.model, base_dir=scenario.base_dir, mass_kg=obj.mass_kg)
         except (ValueError, FileNotFoundError) as e:

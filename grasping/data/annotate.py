@@ -304,7 +304,8 @@ def annotate_object(obj: ProceduralObject, n_samples: int = 1000, n_approach: in
     query = MeshQuery.from_object(obj, seed=int(rng.integers(1 << 31)))
     X, openings = sample_candidates(query, rng, n_samples, n_approach, mesh=obj.mesh)
     lab = label_poses(query, X, openings, mu)
-    return Annotation(obj.object_id, mesh_digest(obj.mesh), X.astype(np.float32), np.nan_to_num(lab["widths"]).astype(np.float32),
+    return Annotation(obj.object_id, mesh_digest(obj.mesh), X.astype(np.float32),
+                      np.nan_to_num(lab["widths"]).astype(np.float32),
                       openings.astype(np.float32), lab["contacts"].astype(np.float32), lab["contacts_ok"],
                       lab["friction_ok"], lab["collision_free"], lab["positive"])
 
@@ -323,7 +324,8 @@ def annotate_cached(object_id: str, cache: str | Path = DEFAULT_CACHE, **kwargs)
         obj = object_by_id(object_id)
         try:
             with np.load(path) as data:
-                current = int(data["version"]) == ANNOTATION_VERSION and str(data["mesh_digest"]) == mesh_digest(obj.mesh)
+                current = (int(data["version"]) == ANNOTATION_VERSION
+                           and str(data["mesh_digest"]) == mesh_digest(obj.mesh))
         except (KeyError, ValueError, OSError):
             current = False
         if current:

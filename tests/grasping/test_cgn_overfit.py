@@ -68,7 +68,8 @@ def test_overfit_one_scene_and_recover_its_grasps(small_config):
         X_c = X_label[chosen].copy()
         X_c[:, :3, 3] -= mean
         out = net(x)
-        targets = GraspTargets.at_points(torch.tensor(positive[chosen])[None], torch.tensor(X_c, dtype=torch.float32)[None],
+        targets = GraspTargets.at_points(torch.tensor(positive[chosen])[None],
+                                         torch.tensor(X_c, dtype=torch.float32)[None],
                                          torch.tensor(w_label[chosen], dtype=torch.float32)[None], out.indices)
         terms = contact_graspnet_loss(out, targets, weights)
         optimiser.zero_grad()

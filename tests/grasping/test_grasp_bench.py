@@ -21,7 +21,8 @@ def test_section_is_written_without_touching_other_sections(tmp_path):
     path = tmp_path / "BENCHMARKS.md"
     bench.write_section(path, section)
     assert path.read_text().startswith("# Benchmarks\n\n## Grasp generation\n")
-    path.write_text("# Benchmarks\n\n## Simulation\n\nsim numbers\n\n## Grasp generation\n\nold\n\n## Planning\n\nplan\n")
+    path.write_text("# Benchmarks\n\n## Simulation\n\nsim numbers\n\n## Grasp generation\n\nold\n\n"
+                    "## Planning\n\nplan\n")
     bench.write_section(path, section)
     text = path.read_text()
     assert "old" not in text and "sim numbers" in text and text.count("## Grasp generation") == 1

@@ -23,7 +23,8 @@ def test_nonpositive_duration_is_rejected(demo_path, capsys):
 
 def test_run_prints_real_time_factor(tmp_path):
     scenario = tmp_path / "tiny.yaml"
-    scenario.write_text("simulation_duration: 0.1\nobjects: [{name: a, model: apple, X_WO: {translation: [0.5, 0, 0]}}]\n")
+    scenario.write_text("simulation_duration: 0.1\n"
+                        "objects: [{name: a, model: apple, X_WO: {translation: [0.5, 0, 0]}}]\n")
     result = subprocess.run([sys.executable, "-m", "pickplace.cli", "run", str(scenario)],
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr[-1000:]
