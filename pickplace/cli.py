@@ -61,13 +61,13 @@ def _experiment(args: argparse.Namespace) -> int:
         n_before = len(read_results(out_dir / "attempts.jsonl"))
         rows[generator] = run_experiment(args.experiment, generator, out_dir, workers=args.workers,
                                          executor=args.executor, record_dir=record_dir)
-        _add_wall_time(out_dir / "wall_time.json", time.perf_counter() - t0, len(rows[generator]) - n_before,
-                       args.workers)
+        seconds = time.perf_counter() - t0
+        _add_wall_time(out_dir / "wall_time.json", seconds, len(rows[generator]) - n_before, args.workers)
         summaries[generator] = summarize(rows[generator], targets)
         t = summaries[generator]["total"]
         print(f"{generator}: success {100 * t['success_rate']:.1f} % ({t['success']}/{t['targets']}), first attempt "
               f"{100 * t['first_attempt_rate']:.1f} %, {t['attempts']} attempts, "
-              f"{(time.perf_counter() - t0) / 60:.1f} min in this run")
+              f"{seconds / 60:.1f} min in this run")
     # Report every generator that has results in the output folder, not only this run's.
     for d in sorted(p for p in out_root.iterdir() if (p / "attempts.jsonl").is_file()):
         if d.name not in summaries:
@@ -79,18 +79,9 @@ def _experiment(args: argparse.Namespace) -> int:
     scenes_csv = Path(args.experiment).resolve().parent / "scenes.csv"
     if scenes_csv.is_file():
         visible = {(r["scene"], r["target"]): float(r["visible_fraction"]) for r in csv.DictReader(open(scenes_csv))}
-    report = write_report(out_root, summaries, rows, visible, walls, _commits(rows))
+    report = write_report(out_root, summaries, rows, visible, walls)
     print(f"report: {report}")
     return 0
-
-
-def _commits(rows: dict[str, list[dict]]) -> str:
-    """The code version(s) behind the attempts, as the report states them."""
-    per_generator = {g: sorted({r.get("commit") or "unrecorded" for r in rs}) for g, rs in rows.items()}
-    every = sorted({c for cs in per_generator.values() for c in cs})
-    if len(every) == 1:
-        return every[0]
-    return "; ".join(f"{g}: {', '.join(cs)}" for g, cs in per_generator.items())
 
 
 def _add_wall_time(path: Path, seconds: float, new_attempts: int, workers: int) -> None:

@@ -67,20 +67,28 @@ def _plots(summaries: dict[str, dict], rows: dict[str, list[dict]], out_dir: Pat
     return files
 
 
+def code_versions(rows: dict[str, list[dict]]) -> dict[str, list[str]]:
+    """Per generator, the code versions its attempt rows record ("unrecorded" for rows without one)."""
+    return {g: sorted({r.get("commit") or "unrecorded" for r in rs}) for g, rs in rows.items()}
+
+
 def write_report(results_dir: Path, summaries: dict[str, dict], rows: dict[str, list[dict]],
-                 visible: dict[tuple[str, str], float] | None = None, wall_times: dict[str, float] | None = None,
-                 commit: str = "") -> Path:
+                 visible: dict[tuple[str, str], float] | None = None, wall_times: dict[str, float] | None = None
+                 ) -> Path:
     """Writes results_dir/report.md, summary.json and the plots; returns the report path."""
     results_dir = Path(results_dir)
     results_dir.mkdir(parents=True, exist_ok=True)
     (results_dir / "summary.json").write_text(json.dumps(summaries, indent=1) + "\n")
     plots = _plots(summaries, rows, results_dir)
     lines = ["# Cluttered-table pick experiment", ""]
-    if commit and ";" not in commit and "," not in commit:
-        lines += [f"Code commit `{commit}` for every attempt; all generators below ran on the same scenes, seeds "
+    versions = code_versions(rows)
+    every = sorted({v for vs in versions.values() for v in vs})
+    if len(every) == 1:
+        lines += [f"Code commit `{every[0]}` for every attempt; all generators below ran on the same scenes, seeds "
                   "and protocol.", ""]
-    elif commit:
-        lines += [f"Attempts come from more than one code version ({commit}): compare with care.", ""]
+    elif every:
+        mixed = "; ".join(f"{g}: {', '.join(vs)}" for g, vs in versions.items())
+        lines += [f"Attempts come from more than one code version ({mixed}): compare with care.", ""]
     lines += ["| method | success | first attempt | attempts | targets |", "|---|---|---|---|---|"]
     for g, s in summaries.items():
         t = s["total"]

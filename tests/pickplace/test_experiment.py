@@ -4,7 +4,6 @@ import json
 import numpy as np
 import pytest
 
-from pickplace.cli import _commits
 from pickplace.experiment import (
     code_version,
     initial_poses,
@@ -14,7 +13,7 @@ from pickplace.experiment import (
     run_experiment,
     summarize,
 )
-from pickplace.report import write_report
+from pickplace.report import code_versions, write_report
 from pickplace.scenario import ScenarioError, load_scenario
 from pickplace.sequencer import make_grasp_generator
 
@@ -136,9 +135,13 @@ def test_attempts_record_the_code_version(smoke_run, tmp_path):
     version = code_version()
     assert version == "" or len(version.split("-")[0]) >= 7  # a short git hash, "-dirty" when modified
     assert {r["commit"] for r in rows} == {version}
-    assert _commits({"antipodal": rows, "contact_graspnet": rows}) == (version or "unrecorded")
-    mixed = _commits({"antipodal": rows, "contact_graspnet": [{**rows[0], "commit": "abc1234"}]})
-    assert mixed == f"antipodal: {version or 'unrecorded'}; contact_graspnet: abc1234"
+    assert code_versions({"antipodal": rows, "contact_graspnet": rows}) == {
+        "antipodal": [version or "unrecorded"], "contact_graspnet": [version or "unrecorded"]}
+    mixed_rows = {"antipodal": rows, "contact_graspnet": [{**rows[0], "commit": "abc1234"}]}
+    assert code_versions(mixed_rows) == {"antipodal": [version or "unrecorded"], "contact_graspnet": ["abc1234"]}
     summary = {"antipodal": summarize(rows, {"smoke": ["tomato_soup_can", "sugar_box"]})}
-    report = write_report(tmp_path, summary, {"antipodal": rows}, commit=mixed).read_text()
+    summary["contact_graspnet"] = summarize(mixed_rows["contact_graspnet"], {"smoke": ["tomato_soup_can", "sugar_box"]})
+    report = write_report(tmp_path, summary, mixed_rows).read_text()
     assert "more than one code version" in report and "abc1234" in report
+    single = write_report(tmp_path, {"antipodal": summary["antipodal"]}, {"antipodal": rows}).read_text()
+    assert f"Code commit `{version or 'unrecorded'}` for every attempt" in single
