@@ -7,7 +7,10 @@ For each scene view (the stored cloud of the dataset, camera frame, with its obj
 generator (the checkpoint's Contact-GraspNet and the antipodal baseline ``grasping.antipodal``) predicts
 grasps per segment. Each predicted grasp gets
 - the analytic label in the scene (``scene_labels``): pad-ray contacts both on one object, inside the
-  friction cone (mu = 0.5), hand boxes clear of every object and of the table;
+  friction cone (mu = 0.5), hand boxes clear of every object and of the table at the opening an executor
+  commands: contact width + ``--opening-margin`` (10 mm, as ``pickplace``'s planner), or fully open when
+  that collides (the paper's criterion is the open gripper; the planner retries fully open the same way).
+  The margin covers the width bins' quantisation (a bin stands for widths up to 4 mm either side);
 - for the top-1 grasp of each visible object, the Drake physics check (``grasping.data.physics``, the
   object alone in the hand; success = hand clear of the scene as above AND still held after the pulls).
 
@@ -42,6 +45,8 @@ from grasping.data.annotate import (
 
 COVERAGE_RADIUS = 0.02
 MIN_SEGMENT_POINTS = 50
+OPENING_MARGIN = 0.01
+"""Default commanded opening = contact width + this (m), capped at gripper.MAX_OPENING."""
 
 
 class SceneGeometry:
@@ -66,15 +71,40 @@ class SceneGeometry:
         self.points = np.concatenate(points)
 
 
-def scene_labels(geo: SceneGeometry, X_WG: np.ndarray, widths: np.ndarray, mu: float = FRICTION) -> dict:
+def scene_labels(geo: SceneGeometry, X_WG: np.ndarray, widths: np.ndarray, mu: float = FRICTION,
+                 margin: float | None = OPENING_MARGIN, open_wide_retry: bool = True) -> dict:
     """Analytic labels of hand poses X_WG (N, 4, 4) with contact widths (N,) in a scene (see the module
-    docstring): {"positive", "collision_free", "object" (index of the object both contacts lie on, -1)}."""
+    docstring): {"positive", "collision_free", "friction_ok", "object" (index of the object both contacts lie
+    on, -1), "opening" (the opening the label holds for, m)}.
+
+    The hand is checked at width + ``margin`` (None: the annotation's ``gripper.opening_for_width``) and,
+    with ``open_wide_retry``, the grasps that fail there are checked again fully open."""
+    X_WG = np.asarray(X_WG, dtype=np.float64).reshape(-1, 4, 4)
+    n = len(X_WG)
+    widths = np.asarray(widths, dtype=np.float64)
+    if margin is None:
+        openings = gripper.opening_for_width(widths)
+    else:
+        if margin < 0:
+            raise ValueError(f"opening margin must be >= 0 m, got {margin}")
+        openings = np.clip(widths + margin, 0.0, gripper.MAX_OPENING)
+    out = _labels_at(geo, X_WG, openings, mu)
+    if open_wide_retry and n:
+        retry = np.flatnonzero(~out["positive"] & (openings < gripper.MAX_OPENING))
+        if len(retry):
+            wide = _labels_at(geo, X_WG[retry], np.full(len(retry), gripper.MAX_OPENING), mu)
+            better = retry[wide["positive"]]
+            for key, value in wide.items():
+                out[key][better] = value[wide["positive"]]
+    return out
+
+
+def _labels_at(geo: SceneGeometry, X_WG: np.ndarray, openings: np.ndarray, mu: float) -> dict:
     n = len(X_WG)
     out = {"positive": np.zeros(n, bool), "collision_free": np.zeros(n, bool), "object": np.full(n, -1),
-           "friction_ok": np.zeros(n, bool)}
+           "friction_ok": np.zeros(n, bool), "opening": openings.copy()}
     if n == 0:
         return out
-    openings = gripper.opening_for_width(widths)
     o, d = pad_rays(X_WG, openings)
     t, f = raycast.first_hits(geo.triangles, o.reshape(-1, 3), d.reshape(-1, 3), 0.0, np.repeat(openings, 2))
     t, f = t.reshape(-1, 2), f.reshape(-1, 2)
@@ -108,7 +138,8 @@ def load_generators(checkpoint: str | None, device: str = "cpu", baseline: bool 
 
 
 def evaluate(generators: dict, data_dir: Path, n_scenes: int | None = None, views_per_scene: int = 1,
-             physics: bool = True, seed: int = 0, progress: bool = True) -> dict:
+             physics: bool = True, seed: int = 0, progress: bool = True, opening_margin: float = OPENING_MARGIN,
+             open_wide_retry: bool = True) -> dict:
     """Run every generator on the scenes; returns per-generator raw records."""
     from tqdm import tqdm
 
@@ -131,7 +162,7 @@ def evaluate(generators: dict, data_dir: Path, n_scenes: int | None = None, view
                 g = gen.predict(pts, segments=segs, seed=seed + si)
                 dt = time.perf_counter() - t0
                 X_WG = np.einsum("ij,njk->nik", X_WC, g.X) if len(g) else np.zeros((0, 4, 4))
-                lab = scene_labels(geo, X_WG, g.widths)
+                lab = scene_labels(geo, X_WG, g.widths, margin=opening_margin, open_wide_retry=open_wide_retry)
                 rec = records[name]
                 for i in range(len(g)):
                     rec["grasps"].append({"scene": si, "view": v, "score": float(g.scores[i]),
@@ -149,20 +180,21 @@ def evaluate(generators: dict, data_dir: Path, n_scenes: int | None = None, view
                             "top1_physics": None}
                     if physics and len(mine):
                         i = mine[0]
-                        top1["top1_physics"] = _physics(scene, k, X_WG[i], g.widths[i], lab, i)
+                        top1["top1_physics"] = _physics(scene, k, X_WG[i], lab, i)
                     elif physics:
                         top1["top1_physics"] = False
                     rec["objects"].append(top1)
     return records
 
 
-def _physics(scene: S.Scene, k: int, X_WG: np.ndarray, width: float, lab: dict, i: int) -> bool:
+def _physics(scene: S.Scene, k: int, X_WG: np.ndarray, lab: dict, i: int) -> bool:
+    """Held in the Drake check, closing from the opening at which the hand was found clear of the scene."""
     if not lab["collision_free"][i]:
         return False
     from grasping.data import physics
 
     X_OG = np.linalg.inv(scene.X_WO[k]) @ X_WG
-    result = physics.check_grasps(scene.object_ids[k], X_OG[None], np.array([gripper.opening_for_width(width)]))
+    result = physics.check_grasps(scene.object_ids[k], X_OG[None], np.array([lab["opening"][i]]))
     return bool(result[0]["held"])
 
 
@@ -260,6 +292,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--views", type=int, default=1, help="views per scene")
     p.add_argument("--no-physics", action="store_true")
     p.add_argument("--no-baseline", action="store_true")
+    p.add_argument("--opening-margin", type=float, default=OPENING_MARGIN,
+                   help="commanded opening = contact width + this (m); default %(default)s")
+    p.add_argument("--no-open-wide-retry", action="store_true",
+                   help="do not check a grasp whose hand collides at that opening again fully open")
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=int, default=0)
     a = p.parse_args(argv)
@@ -273,12 +309,17 @@ def main(argv: list[str] | None = None) -> int:
     gens = load_generators(a.checkpoint, a.device, not a.no_baseline)
     if not gens:
         raise SystemExit("nothing to evaluate: give --checkpoint and/or keep the baseline")
-    records = evaluate(gens, Path(a.data), a.scenes, a.views, physics=not a.no_physics)
+    if a.opening_margin < 0:
+        raise SystemExit(f"--opening-margin must be >= 0 m, got {a.opening_margin}")
+    records = evaluate(gens, Path(a.data), a.scenes, a.views, physics=not a.no_physics,
+                       opening_margin=a.opening_margin, open_wide_retry=not a.no_open_wide_retry)
     summary = summarize(records)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").write_text(json.dumps({"data": str(a.data), "checkpoint": a.checkpoint,
-                                                  "split": meta.get("split"), "generators": summary}, indent=1))
+                                                  "split": meta.get("split"), "opening_margin": a.opening_margin,
+                                                  "open_wide_retry": not a.no_open_wide_retry,
+                                                  "generators": summary}, indent=1))
     (out / "records.json").write_text(json.dumps(records))
     plot(summary, out)
     for name, s in summary.items():

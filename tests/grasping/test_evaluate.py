@@ -32,6 +32,30 @@ def test_scene_labels_agree_with_the_scene_grasps(heldout):
     assert not E.scene_labels(geo, low, scene.widths[idx])["positive"].any()
 
 
+def test_scene_labels_check_the_commanded_opening(heldout):
+    """A width underestimated by 6 mm puts the fingers inside the object at width + 5 mm; the default
+    10 mm margin clears it, and the fully-open retry clears it even without a margin."""
+    data = S.load_scene(heldout / "scene_000000.npz")
+    scene = S.scene_from_file(data)
+    geo = E.SceneGeometry(scene)
+    idx = np.random.default_rng(1).choice(len(scene.X_WG), 60, replace=False)
+    X, w = scene.X_WG[idx], scene.widths[idx]
+    keep = E.scene_labels(geo, X, w, margin=None, open_wide_retry=False)["positive"] & (w > 0.01)
+    assert keep.sum() >= 10
+    X, w = X[keep], w[keep] - 0.006
+    tight = E.scene_labels(geo, X, w, margin=None, open_wide_retry=False)
+    assert tight["positive"].mean() < 0.2 and np.allclose(tight["opening"], w + 0.005)
+    default = E.scene_labels(geo, X, w)
+    assert default["positive"].mean() > 0.8
+    at_margin = np.isclose(default["opening"], np.minimum(w + 0.01, 0.08))
+    assert np.all(at_margin | (default["opening"] == 0.08)) and at_margin[default["positive"]].mean() > 0.8
+    wide = E.scene_labels(geo, X, w, margin=0.0)
+    assert wide["positive"].mean() > tight["positive"].mean()
+    assert np.all(wide["opening"][wide["positive"]] == 0.08)
+    with pytest.raises(ValueError, match="margin"):
+        E.scene_labels(geo, X, w, margin=-0.001)
+
+
 def test_evaluate_cli_writes_summary_and_plots(heldout, tmp_path):
     run = tmp_path / "run"
     cfg = T.load_config(T.REPO / "grasping" / "configs" / "tiny.yaml", {"out": str(run)})
