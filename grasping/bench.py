@@ -14,9 +14,6 @@ from __future__ import annotations
 import argparse
 import datetime
 import os
-import platform
-import re
-import subprocess
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -24,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from grasping.benchmarks import cpu_model, write_section
 from grasping.contact_graspnet import representation as rep
 from grasping.contact_graspnet.inference import ContactGraspNetGenerator
 from grasping.contact_graspnet.model import ContactGraspNet
@@ -85,12 +83,7 @@ def time_stages(generator: ContactGraspNetGenerator, points_C: np.ndarray, runs:
 
 def machine_description() -> str:
     """CPU model, core count, torch version and thread count (and GPU name when present)."""
-    try:
-        lscpu = subprocess.run(["lscpu"], capture_output=True, text=True, check=False).stdout
-        model = re.search(r"Model name:\s*(.+)", lscpu).group(1).strip()
-    except (OSError, AttributeError):
-        model = platform.processor() or "unknown CPU"
-    text = f"{model}, {os.cpu_count()} cores, torch {torch.__version__}, {torch.get_num_threads()} threads"
+    text = f"{cpu_model()}, {os.cpu_count()} cores, torch {torch.__version__}, {torch.get_num_threads()} threads"
     if torch.cuda.is_available():
         text += f"; GPU {torch.cuda.get_device_name(0)}"
     return text
@@ -120,17 +113,6 @@ def format_section(results: dict[str, dict[str, list[float]]], command: str, run
         cells = [f"{1000 * np.median(results[d][key]):.1f} ({1000 * np.min(results[d][key]):.1f})" for d in devices]
         lines.append(f"| {STAGE_LABELS[key]} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
-
-
-def write_section(path: Path, section: str) -> None:
-    """Replace (or append) the ``## Grasp generation`` section of ``path``, creating it with ``# Benchmarks``."""
-    text = path.read_text() if path.exists() else "# Benchmarks\n"
-    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.S | re.M)
-    if pattern.search(text):
-        text = pattern.sub(lambda _: section + "\n", text, count=1).rstrip("\n") + "\n"
-    else:
-        text = text.rstrip("\n") + "\n\n" + section
-    path.write_text(text)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import os
-import platform
 import statistics
 import time
 from pathlib import Path
@@ -19,6 +17,7 @@ import numpy as np
 from pydrake.math import RigidTransform
 from pydrake.systems.analysis import Simulator
 
+from grasping.benchmarks import machine, write_section
 from pickplace.objects import MODELS_DIR
 from pickplace.scenario import load_scenario
 from pickplace.simulation import hold_initial_configuration
@@ -26,19 +25,6 @@ from pickplace.station import make_station
 
 REPO = MODELS_DIR.parent
 SECTION = "## Station"
-
-
-def machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    load = os.getloadavg()[0]
-    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()} (1-min load {load:.1f} at start)"
 
 
 def bench_build(scenario, repeats: int) -> list[float]:
@@ -127,20 +113,7 @@ def main(argv=None) -> None:
     text = "\n".join(lines) + "\n"
     print(text)
     if not args.no_write:
-        write_section(REPO / "BENCHMARKS.md", SECTION, text)
-
-
-def write_section(path: Path, heading: str, text: str) -> None:
-    """Replaces the section that starts with `heading` (up to the next `## `) or appends it."""
-    old = path.read_text() if path.exists() else "# Benchmarks\n"
-    start = old.find(heading + "\n")
-    if start < 0:
-        new = old.rstrip("\n") + "\n\n" + text
-    else:
-        end = old.find("\n## ", start + len(heading))
-        new = old[:start] + text + (old[end + 1:] if end >= 0 else "")
-        new = new.replace(text + "## ", text + "\n## ")
-    path.write_text(new)
+        write_section(REPO / "BENCHMARKS.md", text)
 
 
 if __name__ == "__main__":

@@ -21,9 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
+from grasping.benchmarks import machine, write_section
 from grasping.gripper import BASELINE_DEPTH, MAX_GRASP_WIDTH
 from grasping.types import GraspSet
-from pickplace.bench import REPO, machine
+from pickplace.bench import REPO
 from pickplace.feasibility import SceneCloud, filter_grasps
 from pickplace.objects import library_object
 from pickplace.planner import drop_pose, held_object_box, plan_pick
@@ -261,20 +262,6 @@ def run(scenario_path: Path, repeats: int) -> tuple[str, dict]:
     return "\n".join(lines), summary
 
 
-def write_section(text: str, path: Path) -> None:
-    """Replaces (or appends) the `## Planning` section of BENCHMARKS.md, leaving the others alone."""
-    body = f"{SECTION}\n\n{text}\n"
-    old = path.read_text() if path.exists() else "# Benchmarks\n"
-    lines = old.splitlines(keepends=True)
-    start = next((i for i, l in enumerate(lines) if l.rstrip() == SECTION), None)
-    if start is None:
-        new = old.rstrip("\n") + "\n\n" + body
-    else:
-        end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("## ")), len(lines))
-        new = "".join(lines[:start]) + body + ("\n" + "".join(lines[end:]) if end < len(lines) else "")
-    path.write_text(new)
-
-
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", type=Path, default=Path("scenarios/demo.yaml"))
@@ -284,7 +271,7 @@ def main(argv: list[str] | None = None) -> None:
     text, _ = run(args.scenario, args.repeats)
     print(text)
     if not args.no_write:
-        write_section(text, REPO / "BENCHMARKS.md")
+        write_section(REPO / "BENCHMARKS.md", f"{SECTION}\n\n{text}\n")
         print(f"\nwrote the {SECTION} section of {REPO / 'BENCHMARKS.md'}", file=sys.stderr)
 
 

@@ -13,18 +13,8 @@ def test_time_stages_reports_every_stage(small_config, scene_cloud):
     np.testing.assert_allclose(times["forward"], np.sum([times[k] for k in bench.STAGES[:4]], axis=0))
 
 
-def test_section_is_written_without_touching_other_sections(tmp_path):
+def test_section_is_formatted_for_benchmarks_md():
     times = {k: [0.001, 0.003, 0.002] for k in (*bench.STAGES, "forward", "predict")}
     section = bench.format_section({"cpu": times}, "python -m grasping.bench", 3, 1, (0.5, 0.7))
     assert section.startswith("## Grasp generation\n") and "| 2.0 (1.0) |" in section
     assert "python -m grasping.bench" in section and "cores" in section
-    path = tmp_path / "BENCHMARKS.md"
-    bench.write_section(path, section)
-    assert path.read_text().startswith("# Benchmarks\n\n## Grasp generation\n")
-    path.write_text("# Benchmarks\n\n## Simulation\n\nsim numbers\n\n## Grasp generation\n\nold\n\n"
-                    "## Planning\n\nplan\n")
-    bench.write_section(path, section)
-    text = path.read_text()
-    assert "old" not in text and "sim numbers" in text and text.count("## Grasp generation") == 1
-    assert text.index("## Simulation") < text.index("## Grasp generation") < text.index("## Planning")
-    assert text.rstrip().endswith("plan")
