@@ -45,7 +45,7 @@ def _run(args: argparse.Namespace) -> int:
 def _experiment(args: argparse.Namespace) -> int:
     import csv
 
-    from pickplace.experiment import load_experiment, read_results, run_experiment, summarize
+    from pickplace.experiment import finished_attempts, load_experiment, read_results, run_experiment, summarize
     from pickplace.report import write_report
 
     config, scenes = load_experiment(args.experiment)
@@ -58,11 +58,11 @@ def _experiment(args: argparse.Namespace) -> int:
         record_dir = args.record / generator if args.record else None
         if record_dir:
             record_dir.mkdir(parents=True, exist_ok=True)
-        n_before = len(read_results(out_dir / "attempts.jsonl"))
+        n_before = finished_attempts(out_dir)
         rows[generator] = run_experiment(args.experiment, generator, out_dir, workers=args.workers,
                                          executor=args.executor, record_dir=record_dir)
         seconds = time.perf_counter() - t0
-        _add_wall_time(out_dir / "wall_time.json", seconds, len(rows[generator]) - n_before, args.workers)
+        _add_wall_time(out_dir / "wall_time.json", seconds, finished_attempts(out_dir) - n_before, args.workers)
         summaries[generator] = summarize(rows[generator], targets)
         t = summaries[generator]["total"]
         print(f"{generator}: success {100 * t['success_rate']:.1f} % ({t['success']}/{t['targets']}), first attempt "

@@ -290,6 +290,12 @@ def read_results(path: Path) -> list[dict]:
     return rows
 
 
+def finished_attempts(out_dir: Path) -> int:
+    """Attempts recorded so far in `out_dir`'s per-scene files (``attempts/<scene>.jsonl``, appended as each
+    attempt ends; the merged ``attempts.jsonl`` is only rewritten when a run completes)."""
+    return sum(len(read_results(f)) for f in sorted((Path(out_dir) / "attempts").glob("*.jsonl")))
+
+
 def append_result(path: Path, row: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "a") as f:

@@ -43,3 +43,15 @@ def test_experiment_wall_time_accumulates_over_resumed_runs(tmp_path):
     assert record["seconds"] == pytest.approx(900.4)
     assert record["attempts"] == 51
     assert [r["workers"] for r in record["runs"]] == [2, 1]
+
+
+def test_finished_attempts_are_counted_from_the_per_scene_files(tmp_path):
+    """After an interrupted run the merged attempts.jsonl is stale; the per-scene files are not."""
+    from pickplace.experiment import append_result, finished_attempts
+
+    assert finished_attempts(tmp_path) == 0
+    append_result(tmp_path / "attempts.jsonl", {"scene": "scene_01", "target": "a", "attempt": 1})
+    for scene, n in (("scene_01", 3), ("scene_02", 2)):
+        for i in range(n):
+            append_result(tmp_path / "attempts" / f"{scene}.jsonl", {"scene": scene, "target": str(i), "attempt": 1})
+    assert finished_attempts(tmp_path) == 5
