@@ -52,12 +52,12 @@ OPENING_MARGIN = 0.01
 class SceneGeometry:
     """All objects of a scene in W: triangles with their object index, surface samples, parts."""
 
-    def __init__(self, scene: S.Scene):
+    def __init__(self, scene: S.Scene, cache: str | Path = S.DEFAULT_CACHE):
         self.scene = scene
         tris, owner, parts, points = [], [], [], []
         self.queries = []
         for k, (oid, X) in enumerate(zip(scene.object_ids, scene.X_WO, strict=True)):
-            q = MeshQuery.from_parts(S._object_data(oid)[0].parts, seed=k, spacing=0.003, max_points=6000,
+            q = MeshQuery.from_parts(S._object_data(oid, cache)[0].parts, seed=k, spacing=0.003, max_points=6000,
                                      transform=X)
             self.queries.append(q)
             tris.append(q.triangles)
@@ -139,7 +139,7 @@ def load_generators(checkpoint: str | None, device: str = "cpu", baseline: bool 
 
 def evaluate(generators: dict, data_dir: Path, n_scenes: int | None = None, views_per_scene: int = 1,
              physics: bool = True, seed: int = 0, progress: bool = True, opening_margin: float = OPENING_MARGIN,
-             open_wide_retry: bool = True) -> dict:
+             open_wide_retry: bool = True, cache: str | Path = S.DEFAULT_CACHE) -> dict:
     """Run every generator on the scenes; returns per-generator raw records."""
     from tqdm import tqdm
 
@@ -150,7 +150,7 @@ def evaluate(generators: dict, data_dir: Path, n_scenes: int | None = None, view
     for si, path in enumerate(tqdm(files, desc="scenes", file=sys.stderr, disable=not progress)):
         data = S.load_scene(path)
         scene = S.scene_from_file(data)
-        geo = SceneGeometry(scene)
+        geo = SceneGeometry(scene, cache)
         gt_base = scene.X_WG[:, :3, 3]
         for v in range(min(views_per_scene, data["points"].shape[0])):
             pts = data["points"][v].astype(np.float64)
@@ -180,21 +180,21 @@ def evaluate(generators: dict, data_dir: Path, n_scenes: int | None = None, view
                             "top1_physics": None}
                     if physics and len(mine):
                         i = mine[0]
-                        top1["top1_physics"] = _physics(scene, k, X_WG[i], lab, i)
+                        top1["top1_physics"] = _physics(scene, k, X_WG[i], lab, i, cache)
                     elif physics:
                         top1["top1_physics"] = False
                     rec["objects"].append(top1)
     return records
 
 
-def _physics(scene: S.Scene, k: int, X_WG: np.ndarray, lab: dict, i: int) -> bool:
+def _physics(scene: S.Scene, k: int, X_WG: np.ndarray, lab: dict, i: int, cache: str | Path) -> bool:
     """Held in the Drake check, closing from the opening at which the hand was found clear of the scene."""
     if not lab["collision_free"][i]:
         return False
     from grasping.data import physics
 
     X_OG = np.linalg.inv(scene.X_WO[k]) @ X_WG
-    result = physics.check_grasps(scene.object_ids[k], X_OG[None], np.array([lab["opening"][i]]))
+    result = physics.check_grasps(scene.object_ids[k], X_OG[None], np.array([lab["opening"][i]]), cache)
     return bool(result[0]["held"])
 
 
@@ -297,6 +297,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-open-wide-retry", action="store_true",
                    help="do not check a grasp whose hand collides at that opening again fully open")
     p.add_argument("--device", default="cpu")
+    p.add_argument("--cache", default=str(S.DEFAULT_CACHE), help="annotation cache (imported meshes live there)")
     p.add_argument("--threads", type=int, default=0)
     a = p.parse_args(argv)
     if a.threads:
@@ -312,7 +313,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.opening_margin < 0:
         raise SystemExit(f"--opening-margin must be >= 0 m, got {a.opening_margin}")
     records = evaluate(gens, Path(a.data), a.scenes, a.views, physics=not a.no_physics,
-                       opening_margin=a.opening_margin, open_wide_retry=not a.no_open_wide_retry)
+                       opening_margin=a.opening_margin, open_wide_retry=not a.no_open_wide_retry, cache=a.cache)
     summary = summarize(records)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)

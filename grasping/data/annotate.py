@@ -310,18 +310,28 @@ def annotate_object(obj: ProceduralObject, n_samples: int = 1000, n_approach: in
                       lab["friction_ok"], lab["collision_free"], lab["positive"])
 
 
+def mesh_dir(cache: str | Path = DEFAULT_CACHE) -> Path:
+    """Where ``import-meshes`` stores a user's meshes (ids ``mesh-<name>``) inside a cache folder."""
+    return Path(cache) / "meshes"
+
+
+def cached_object(object_id: str, cache: str | Path = DEFAULT_CACHE) -> ProceduralObject:
+    """The object of a procedural id or of a mesh imported into ``cache``."""
+    from grasping.data.objects import object_by_id
+
+    return object_by_id(object_id, mesh_dir(cache))
+
+
 def annotation_path(object_id: str, cache: str | Path = DEFAULT_CACHE) -> Path:
     return Path(cache) / "annotations" / f"{object_id}.npz"
 
 
 def annotate_cached(object_id: str, cache: str | Path = DEFAULT_CACHE, **kwargs) -> Path:
     """Annotate ``object_id`` unless its cache file exists; returns the file (worker entry point)."""
-    from grasping.data.objects import object_by_id
-
     path = annotation_path(object_id, cache)
     obj = None
     if path.is_file():
-        obj = object_by_id(object_id)
+        obj = cached_object(object_id, cache)
         try:
             with np.load(path) as data:
                 current = (int(data["version"]) == ANNOTATION_VERSION
@@ -330,7 +340,7 @@ def annotate_cached(object_id: str, cache: str | Path = DEFAULT_CACHE, **kwargs)
             current = False
         if current:
             return path
-    annotate_object(obj or object_by_id(object_id), **kwargs).save(path)
+    annotate_object(obj or cached_object(object_id, cache), **kwargs).save(path)
     return path
 
 

@@ -5,6 +5,13 @@
         --out .cache/grasping/datasets/train [--workers 2]
     python -m grasping.data.generate physics --split train --objects 40 --grasps 6   # label vs Drake
 
+Your own objects: import a folder of closed meshes (OBJ, STL, PLY, ...; ``--scale 0.001`` for millimetres),
+annotate them, and build scenes from them (alone, or with ``--objects N`` procedural ones as well):
+
+    python -m grasping.data.generate import-meshes my_meshes/ [--scale 0.001]
+    python -m grasping.data.generate annotate --meshes [--workers 2]
+    python -m grasping.data.generate scenes --meshes --count 500 --out .cache/grasping/datasets/mine
+
 Progress goes to stderr (tqdm) and one JSON line per finished chunk to ``<out>/progress.jsonl``.
 """
 
@@ -19,8 +26,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from grasping.data.annotate import DEFAULT_CACHE, annotate_cached, annotation_path
-from grasping.data.objects import object_id
+from grasping.data.annotate import DEFAULT_CACHE, annotate_cached, annotation_path, mesh_dir
+from grasping.data.objects import import_mesh, imported_mesh_ids, object_id
 from grasping.parallel import add_executor_arguments, map_tasks
 
 
@@ -31,8 +38,46 @@ def _annotate_task(args):
     return oid, str(path), time.perf_counter() - t
 
 
+MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
+
+
+def cmd_import_meshes(a) -> int:
+    folder = Path(a.folder)
+    if not folder.is_dir():
+        raise SystemExit(f"import-meshes: {folder} is not a folder")
+    files = sorted(f for f in folder.rglob("*") if f.suffix.lower() in MESH_SUFFIXES)
+    if not files:
+        raise SystemExit(f"import-meshes: no mesh files ({', '.join(MESH_SUFFIXES)}) in {folder}")
+    out = mesh_dir(a.cache)
+    names = {}
+    for f in files:
+        names.setdefault(f.stem, []).append(f)
+    clashes = {k: v for k, v in names.items() if len(v) > 1}
+    if clashes:
+        k, v = next(iter(clashes.items()))
+        raise SystemExit(f"import-meshes: {len(v)} files are named {k!r} ({v[0]}, {v[1]}); names must be unique")
+    failed = 0
+    for f in tqdm(files, desc="import", file=sys.stderr):
+        try:
+            obj = import_mesh(f, out, scale=a.scale)
+        except ValueError as e:
+            failed += 1
+            print(f"skipped: {e}", file=sys.stderr)
+            continue
+        ext = " x ".join(f"{100 * x:.1f}" for x in obj.extents)
+        print(f"{obj.object_id}: {len(obj.parts)} part(s), {ext} cm, from {f}", file=sys.stderr)
+    print(f"imported {len(files) - failed} of {len(files)} meshes into {out}", file=sys.stderr)
+    return 1 if failed else 0
+
+
 def cmd_annotate(a) -> int:
-    ids = [object_id(a.split, i) for i in range(a.start, a.start + a.count)]
+    count = a.count if a.count is not None else (0 if a.meshes else 1000)
+    ids = [object_id(a.split, i) for i in range(a.start, a.start + count)]
+    if a.meshes:
+        imported = imported_mesh_ids(mesh_dir(a.cache))
+        if not imported:
+            raise SystemExit(f"annotate --meshes: no meshes imported into {mesh_dir(a.cache)}; run import-meshes")
+        ids += imported
     todo = [oid for oid in ids if not annotation_path(oid, a.cache).is_file()]
     log = Path(a.cache) / "annotations" / "progress.jsonl"
     log.parent.mkdir(parents=True, exist_ok=True)
@@ -54,9 +99,10 @@ def cmd_annotate(a) -> int:
 def cmd_scenes(a) -> int:
     from grasping.data.scenes import generate_dataset
 
-    generate_dataset(Path(a.out), split=a.split, n_objects=a.objects, n_scenes=a.count, n_views=a.views,
+    n_objects = a.objects if a.objects is not None else (0 if a.meshes else 1000)
+    generate_dataset(Path(a.out), split=a.split, n_objects=n_objects, n_scenes=a.count, n_views=a.views,
                      seed=a.seed, cache=a.cache, executor=a.executor, workers=a.workers,
-                     address=a.ray_address, n_store=a.points)
+                     address=a.ray_address, n_store=a.points, meshes=a.meshes)
     return 0
 
 
@@ -74,6 +120,10 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m grasping.data.generate", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="cmd", required=True)
+    imp = sub.add_parser("import-meshes", help="make training objects of a folder of your own meshes")
+    imp.add_argument("folder")
+    imp.add_argument("--scale", type=float, default=1.0, help="multiplies the vertices (0.001: millimetres)")
+    imp.add_argument("--cache", default=str(DEFAULT_CACHE))
     for name in ("annotate", "scenes", "physics"):
         s = sub.add_parser(name)
         s.add_argument("--split", default="train")
@@ -81,10 +131,14 @@ def main(argv: list[str] | None = None) -> int:
         s.add_argument("--seed", type=int, default=0)
         add_executor_arguments(s)
         if name == "annotate":
-            s.add_argument("--count", type=int, default=1000)
+            s.add_argument("--count", type=int, default=None,
+                           help="procedural objects (default 1000; 0 with --meshes)")
             s.add_argument("--start", type=int, default=0)
+            s.add_argument("--meshes", action="store_true", help="also annotate the imported meshes")
         elif name == "scenes":
-            s.add_argument("--objects", type=int, default=1000, help="object pool: indices 0..N-1 of the split")
+            s.add_argument("--objects", type=int, default=None,
+                           help="object pool: indices 0..N-1 of the split (default 1000; 0 with --meshes)")
+            s.add_argument("--meshes", action="store_true", help="add the imported meshes to the object pool")
             s.add_argument("--count", type=int, default=1000, help="number of scenes")
             s.add_argument("--views", type=int, default=4, help="camera views per scene")
             s.add_argument("--points", type=int, default=20000, help="points stored per view")
@@ -95,7 +149,8 @@ def main(argv: list[str] | None = None) -> int:
             s.add_argument("--out", default=None)
     a = p.parse_args(argv)
     np.set_printoptions(precision=4)
-    return {"annotate": cmd_annotate, "scenes": cmd_scenes, "physics": cmd_physics}[a.cmd](a)
+    return {"import-meshes": cmd_import_meshes, "annotate": cmd_annotate, "scenes": cmd_scenes,
+            "physics": cmd_physics}[a.cmd](a)
 
 
 if __name__ == "__main__":

@@ -15,8 +15,10 @@ are never generated here (a test checks names and geometric fingerprints).
 from __future__ import annotations
 
 import hashlib
+import re
 from dataclasses import dataclass, field
 from functools import cached_property
+from pathlib import Path
 
 import numpy as np
 import trimesh
@@ -33,10 +35,15 @@ KINDS = {
 N_SEGMENTS = 32
 """Angular resolution of revolved shapes."""
 
+MESH_PREFIX = "mesh"
+"""Ids of imported meshes: ``mesh-<name>``."""
+MESH_EXTENT_RANGE = (0.01, 0.35)
+"""Smallest and largest allowed bounding-box side (m) of the longest side of an imported mesh."""
+
 
 @dataclass
 class ProceduralObject:
-    """A generated object: ``parts`` (closed meshes in O), its kind, id and seed."""
+    """A training object: ``parts`` (closed meshes in O), its kind ("mesh" for an imported mesh), id, seed."""
 
     object_id: str
     kind: str
@@ -84,8 +91,11 @@ def object_id(split: str, index: int) -> str:
 
 
 def parse_object_id(oid: str) -> tuple[str, int]:
-    split, index, _ = oid.split("-", 2)
-    return split, int(index)
+    try:
+        split, index, _ = oid.split("-", 2)
+        return split, int(index)
+    except ValueError:
+        raise ValueError(f"object id {oid!r} is neither <split>-<index>-<kind> nor {MESH_PREFIX}-<name>") from None
 
 
 def _kind_for(seed: int) -> str:
@@ -106,7 +116,13 @@ def make_object(split: str, index: int) -> ProceduralObject:
     return ProceduralObject(f"{split}-{index:05d}-{kind}", kind, seed, parts, params)
 
 
-def object_by_id(oid: str) -> ProceduralObject:
+def object_by_id(oid: str, mesh_dir: str | Path | None = None) -> ProceduralObject:
+    """The object of a procedural id (``<split>-<index>-<kind>``) or of an imported mesh (``mesh-<name>``,
+    read from ``mesh_dir``, see :func:`import_mesh`)."""
+    if oid.startswith(MESH_PREFIX + "-"):
+        if mesh_dir is None:
+            raise ValueError(f"object {oid!r} is an imported mesh: give the folder it was imported into")
+        return load_mesh_object(oid, mesh_dir)
     split, index = parse_object_id(oid)
     obj = make_object(split, index)
     if obj.object_id != oid:
@@ -134,6 +150,92 @@ def stable_poses(obj: ProceduralObject, max_poses: int = 6, min_probability: flo
         p.append(float(pr))
     p = np.array(p)
     return np.array(out), p / p.sum()
+
+
+# ----------------------------------------------------------------------------------------------
+# a user's own meshes as training objects
+
+
+def mesh_name(path: str | Path) -> str:
+    """Object name of a mesh file: its stem with every character outside [A-Za-z0-9_] replaced by '_'."""
+    return re.sub(r"[^A-Za-z0-9_]", "_", Path(path).stem)
+
+
+def import_mesh(path: str | Path, mesh_dir: str | Path, scale: float = 1.0, name: str | None = None
+                ) -> ProceduralObject:
+    """Make a training object of a mesh file (anything trimesh reads: OBJ, STL, PLY, GLB...) and store it in
+    ``mesh_dir`` as ``<name>.npz``; its id is ``mesh-<name>``.
+
+    Vertices are multiplied by ``scale`` (0.001 for a file in millimetres). Each connected component becomes
+    a part and must be closed after merging duplicate vertices (the annotation's inside tests need closed
+    surfaces); the longest side must lie in MESH_EXTENT_RANGE. The object is turned onto its most probable
+    resting face and placed as in frame O (bottom at z = 0, bounding box centred on the z axis).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"mesh file {path} does not exist")
+    if not scale > 0:
+        raise ValueError(f"scale must be > 0, got {scale}")
+    name = name or mesh_name(path)
+    if not re.fullmatch(r"[A-Za-z0-9_]+", name):
+        raise ValueError(f"mesh name {name!r} (from {path}) may only contain letters, digits and '_'")
+    try:
+        mesh = trimesh.load(path, force="mesh", process=False)
+    except Exception as e:  # trimesh raises many types for unreadable files
+        raise ValueError(f"{path}: not a mesh trimesh can read ({e})") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise ValueError(f"{path}: no triangles")
+    mesh = trimesh.Trimesh(np.asarray(mesh.vertices, dtype=np.float64) * scale, mesh.faces, process=True)
+    parts = []
+    for k, part in enumerate(mesh.split(only_watertight=False)):
+        part = _clean(part)
+        if not part.is_watertight:
+            raise ValueError(f"{path}: connected component {k} is not closed ({len(part.faces)} faces; every edge "
+                             "must be shared by exactly two faces); repair the mesh first")
+        if part.volume <= 0:
+            raise ValueError(f"{path}: connected component {k} has no volume")
+        parts.append(part)
+    ext = float(np.ptp(mesh.vertices, axis=0).max())
+    lo, hi = MESH_EXTENT_RANGE
+    if not lo <= ext <= hi:
+        raise ValueError(f"{path}: longest side {ext:.4g} m after scale {scale:g}, expected {lo:g}..{hi:g} m "
+                         "(household size; use --scale 0.001 for a file in millimetres)")
+    whole = trimesh.util.concatenate(parts)
+    com = sum(p.center_mass * p.volume for p in parts) / sum(p.volume for p in parts)
+    transforms, probs = trimesh.poses.compute_stable_poses(whole, center_mass=com, n_samples=1)
+    R = transforms[int(np.argmax(probs))]
+    for p in parts:
+        p.apply_transform(R)
+    parts = _canonical(parts)
+    out = Path(mesh_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    arrays = {}
+    for k, p in enumerate(parts):
+        arrays[f"vertices_{k}"], arrays[f"faces_{k}"] = np.asarray(p.vertices), np.asarray(p.faces)
+    tmp = out / f"{name}.tmp.npz"
+    np.savez_compressed(tmp, n_parts=len(parts), source=str(path.resolve()), scale=scale, **arrays)
+    tmp.replace(out / f"{name}.npz")
+    return load_mesh_object(f"{MESH_PREFIX}-{name}", out)
+
+
+def imported_mesh_ids(mesh_dir: str | Path) -> list[str]:
+    """Ids of the meshes imported into ``mesh_dir``, sorted."""
+    files = sorted(f for f in Path(mesh_dir).glob("*.npz") if ".tmp" not in f.name)
+    return [f"{MESH_PREFIX}-{f.stem}" for f in files]
+
+
+def load_mesh_object(oid: str, mesh_dir: str | Path) -> ProceduralObject:
+    """The imported mesh ``mesh-<name>`` stored in ``mesh_dir``."""
+    name = oid[len(MESH_PREFIX) + 1:]
+    path = Path(mesh_dir) / f"{name}.npz"
+    if not path.is_file():
+        raise FileNotFoundError(f"object {oid!r}: {path} does not exist; import the mesh first "
+                                "(python -m grasping.data.generate import-meshes DIR)")
+    with np.load(path) as d:
+        parts = [trimesh.Trimesh(d[f"vertices_{k}"], d[f"faces_{k}"], process=False) for k in range(int(d["n_parts"]))]
+        params = {"source": str(d["source"]), "scale": float(d["scale"])}
+    seed = int.from_bytes(hashlib.sha1(name.encode()).digest()[:4], "little")
+    return ProceduralObject(oid, "mesh", seed, parts, params)
 
 
 # ----------------------------------------------------------------------------------------------

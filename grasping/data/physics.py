@@ -25,8 +25,15 @@ from pathlib import Path
 
 import numpy as np
 
-from grasping.data.annotate import DEFAULT_CACHE, Annotation, MeshQuery, annotation_path, hand_collision
-from grasping.data.objects import ProceduralObject, object_by_id, object_id
+from grasping.data.annotate import (
+    DEFAULT_CACHE,
+    Annotation,
+    MeshQuery,
+    annotation_path,
+    cached_object,
+    hand_collision,
+)
+from grasping.data.objects import ProceduralObject, object_id
 
 REPO = Path(__file__).resolve().parents[2]
 HAND_URDF = REPO / "models" / "franka_description" / "urdf" / "panda_hand.urdf"
@@ -206,13 +213,13 @@ def _com_W(plant, plant_context, rig) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=4)
-def _rig_for(oid: str) -> GraspRig:
-    return build_rig(object_by_id(oid))
+def _rig_for(oid: str, cache: str) -> GraspRig:
+    return build_rig(cached_object(oid, cache))
 
 
-def check_grasps(oid: str, X_OG: np.ndarray, openings: np.ndarray) -> list[dict]:
-    """Physics results for several grasps of one object."""
-    rig = _rig_for(oid)
+def check_grasps(oid: str, X_OG: np.ndarray, openings: np.ndarray, cache: str | Path = DEFAULT_CACHE) -> list[dict]:
+    """Physics results for several grasps of one object (procedural, or a mesh imported into ``cache``)."""
+    rig = _rig_for(oid, str(cache))
     return [simulate_grasp(rig, X, float(o)) for X, o in zip(X_OG, openings, strict=True)]
 
 
@@ -226,13 +233,13 @@ def _agreement_task(args):
     neg = np.flatnonzero(ann.contacts_ok & ~ann.friction_ok)
     if len(neg):
         neg = rng.choice(neg, min(len(neg), 40 * n), replace=False)
-        query = MeshQuery.from_object(object_by_id(oid))
+        query = MeshQuery.from_object(cached_object(oid, cache))
         neg = neg[~hand_collision(query.surface_points, ann.X[neg].astype(np.float64), ann.openings[neg])]
     chosen_pos = rng.choice(pos, min(n, len(pos)), replace=False) if len(pos) else np.zeros(0, int)
     chosen_neg = rng.choice(neg, min(n, len(neg)), replace=False) if len(neg) else np.zeros(0, int)
     idx = np.concatenate([chosen_pos, chosen_neg]).astype(np.int64)
     t_build = time.perf_counter()
-    res = check_grasps(oid, ann.X[idx].astype(np.float64), ann.openings[idx]) if len(idx) else []
+    res = check_grasps(oid, ann.X[idx].astype(np.float64), ann.openings[idx], cache) if len(idx) else []
     t_sim = time.perf_counter() - t_build
     return [{"object": oid, "index": int(i), "label": bool(ann.positive[i]), "held": r["held"],
              "displacement": r["displacement"], "final_opening": r["final_opening"],

@@ -28,8 +28,16 @@ from scipy.spatial import ConvexHull
 from grasping import gripper
 from grasping.data import labels as lab
 from grasping.data import render
-from grasping.data.annotate import DEFAULT_CACHE, Annotation, MeshQuery, annotation_path, hand_collision
-from grasping.data.objects import object_by_id, object_id, stable_poses
+from grasping.data.annotate import (
+    DEFAULT_CACHE,
+    Annotation,
+    MeshQuery,
+    annotation_path,
+    cached_object,
+    hand_collision,
+    mesh_dir,
+)
+from grasping.data.objects import imported_mesh_ids, object_id, stable_poses
 
 TABLE_SIZE = 0.8
 PLACEMENT_HALF = 0.3
@@ -52,9 +60,14 @@ class Scene:
     grasp_object: np.ndarray
 
 
+def _object_data(oid: str, cache: str | Path = DEFAULT_CACHE):
+    """(object, stable poses, their probabilities) of a procedural or imported object (memoised)."""
+    return _object_data_cached(oid, str(cache))
+
+
 @functools.lru_cache(maxsize=2048)
-def _object_data(oid: str):
-    obj = object_by_id(oid)
+def _object_data_cached(oid: str, cache: str):
+    obj = cached_object(oid, cache)
     poses, probs = stable_poses(obj)
     return obj, poses, probs
 
@@ -99,7 +112,7 @@ def sample_scene(pool: list[str], rng: np.random.Generator, cache: str | Path = 
         if len(ids) == n:
             break
         oid = pool[int(k)]
-        obj, stable, probs = _object_data(oid)
+        obj, stable, probs = _object_data(oid, cache)
         for _ in range(max_tries):
             X_rest = stable[rng.choice(len(stable), p=probs)]
             X = _yaw(rng.uniform(0, 2 * np.pi)) @ X_rest
@@ -118,7 +131,7 @@ def sample_scene(pool: list[str], rng: np.random.Generator, cache: str | Path = 
 
 
 def _scene_grasps(ids: list[str], X_WO: np.ndarray, cache: str, rng: np.random.Generator) -> Scene:
-    queries = [MeshQuery.from_parts(_object_data(oid)[0].parts, seed=0, spacing=0.005, max_points=2500,
+    queries = [MeshQuery.from_parts(_object_data(oid, cache)[0].parts, seed=0, spacing=0.005, max_points=2500,
                                     transform=X) for oid, X in zip(ids, X_WO, strict=True)]
     centres = np.array([q.surface_points.mean(0) for q in queries])
     radii = np.array([np.linalg.norm(q.surface_points - c, axis=1).max() for q, c in zip(queries, centres,
@@ -146,7 +159,9 @@ def _scene_grasps(ids: list[str], X_WO: np.ndarray, cache: str, rng: np.random.G
         out["o"].append(ann.openings[keep])
         out["c"].append(contacts[keep])
         out["i"].append(np.full(int(keep.sum()), i))
-    cat = (lambda key, shape: np.concatenate(out[key]) if out[key] else np.zeros(shape))
+    def cat(key, shape):
+        return np.concatenate(out[key]) if out[key] else np.zeros(shape)
+
     return Scene(ids, X_WO, cat("X", (0, 4, 4)), cat("w", (0,)), cat("o", (0,)), cat("c", (0, 2, 3)),
                  cat("i", (0,)).astype(np.int64))
 
@@ -163,13 +178,13 @@ def table_collision(X_WG: np.ndarray, openings: np.ndarray, table_z: float = 0.0
     return z.reshape(len(X_WG), -1).min(axis=1) < table_z + margin
 
 
-def scene_triangles(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+def scene_triangles(scene: Scene, cache: str | Path = DEFAULT_CACHE) -> tuple[np.ndarray, np.ndarray]:
     """Triangles (F, 3, 3) in W of the table top and the objects, labels (F,) 0 table, k + 1 object k."""
     h = TABLE_SIZE / 2
     tris = [np.array([[[-h, -h, 0], [h, -h, 0], [h, h, 0]], [[-h, -h, 0], [h, h, 0], [-h, h, 0]]])]
     labels = [np.zeros(2, dtype=np.int64)]
     for k, (oid, X) in enumerate(zip(scene.object_ids, scene.X_WO, strict=True)):
-        t = _object_data(oid)[0].mesh.triangles
+        t = _object_data(oid, cache)[0].mesh.triangles
         tris.append(t @ X[:3, :3].T + X[:3, 3])
         labels.append(np.full(len(t), k + 1))
     return np.concatenate(tris), np.concatenate(labels)
@@ -193,7 +208,7 @@ def make_scene_file(path: Path, pool: list[str], seed_key: tuple[int, ...], n_vi
     t0 = time.perf_counter()
     rng = np.random.default_rng(list(seed_key))
     scene = sample_scene(pool, rng, cache)
-    tris = scene_triangles(scene)
+    tris = scene_triangles(scene, cache)
     centre = np.r_[rng.normal(0, 0.05, 2), 0.0]
     views = {"points": [], "segments": [], "X_WC": [], "pos_index": [], "pos_X": [], "pos_width": []}
     offsets = [0]
@@ -242,36 +257,50 @@ def _scene_task(args):
 SPLIT_SEED = {"train": 11, "heldout": 22, "test": 33}
 
 
-def dataset_pool(split: str, n_objects: int, cache: str | Path = DEFAULT_CACHE) -> list[str]:
+def dataset_pool(split: str, n_objects: int, cache: str | Path = DEFAULT_CACHE, meshes: bool = False) -> list[str]:
     """Ids of objects 0..n-1 of ``split`` that have an annotation (objects without positives stay in the pool
-    as clutter)."""
+    as clutter), then, with ``meshes``, the annotated meshes imported into ``cache``."""
     ids = [object_id(split, i) for i in range(n_objects)]
+    if meshes:
+        ids += imported_mesh_ids(mesh_dir(cache))
     return [oid for oid in ids if annotation_path(oid, cache).is_file()]
 
 
 def generate_dataset(out: Path, split: str = "train", n_objects: int = 1000, n_scenes: int = 1000,
                      n_views: int = 4, seed: int = 0, cache: str | Path = DEFAULT_CACHE, executor: str = "local",
-                     workers: int = 1, address: str | None = None, n_store: int = 20000) -> dict:
-    """Write scenes 0..n_scenes-1 of a dataset folder (existing scene files are kept: resumable)."""
+                     workers: int = 1, address: str | None = None, n_store: int = 20000,
+                     meshes: bool = False) -> dict:
+    """Write scenes 0..n_scenes-1 of a dataset folder (existing scene files are kept: resumable). The object
+    pool is objects 0..n_objects-1 of ``split`` and, with ``meshes``, every mesh imported into ``cache``
+    (``python -m grasping.data.generate import-meshes``)."""
     from tqdm import tqdm
 
     from grasping.parallel import map_tasks
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    pool = dataset_pool(split, n_objects, cache)
-    if len(pool) < n_objects:
-        raise RuntimeError(f"only {len(pool)} of objects 0..{n_objects - 1} of split {split!r} are annotated in "
-                           f"{cache}: run `python -m grasping.data.generate annotate --split {split} "
+    pool = dataset_pool(split, n_objects, cache, meshes)
+    imported = imported_mesh_ids(mesh_dir(cache)) if meshes else []
+    if meshes and not imported:
+        raise RuntimeError(f"no meshes imported into {mesh_dir(cache)}: run `python -m grasping.data.generate "
+                           "import-meshes DIR` first")
+    missing = [oid for oid in imported if not annotation_path(oid, cache).is_file()]
+    if missing:
+        raise RuntimeError(f"{len(missing)} imported meshes are not annotated ({', '.join(missing[:3])}): run "
+                           "`python -m grasping.data.generate annotate --meshes` first")
+    if len(pool) - len(imported) < n_objects:
+        raise RuntimeError(f"only {len(pool) - len(imported)} of objects 0..{n_objects - 1} of split {split!r} are "
+                           f"annotated in {cache}: run `python -m grasping.data.generate annotate --split {split} "
                            f"--count {n_objects}` first (scenes depend on the whole pool)")
     meta = {"version": SCENE_VERSION, "split": split, "n_objects": n_objects, "pool_size": len(pool),
             "n_views": n_views, "n_store": n_store, "seed": seed, "camera": render.STATION_CAMERA.__dict__,
-            "table_size": TABLE_SIZE, "placement_half": PLACEMENT_HALF, "contact_radius": lab.CONTACT_RADIUS}
+            "table_size": TABLE_SIZE, "placement_half": PLACEMENT_HALF, "contact_radius": lab.CONTACT_RADIUS,
+            "meshes": imported}
     meta_path = out / "dataset.json"
     if meta_path.is_file():
         old = json.loads(meta_path.read_text())
-        for key in ("split", "n_views", "n_store", "seed"):
-            if old.get(key) != meta[key]:
+        for key in ("split", "n_views", "n_store", "seed", "meshes"):
+            if old.get(key, [] if key == "meshes" else None) != meta[key]:
                 raise ValueError(f"{out} was generated with {key}={old.get(key)!r}, not {meta[key]!r}")
     meta["n_scenes"] = max(n_scenes, json.loads(meta_path.read_text()).get("n_scenes", 0)
                            if meta_path.is_file() else 0)
