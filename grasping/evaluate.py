@@ -124,12 +124,14 @@ def _labels_at(geo: SceneGeometry, X_WG: np.ndarray, openings: np.ndarray, mu: f
     return out
 
 
-def load_generators(checkpoint: str | None, device: str = "cpu", baseline: bool = True) -> dict:
+def load_generators(checkpoint: str | None, device: str = "cpu", baseline: bool = True, forward_passes: int = 1
+                    ) -> dict:
     gens = {}
     if checkpoint:
         from grasping.contact_graspnet.inference import ContactGraspNetGenerator
 
-        gens["contact_graspnet"] = ContactGraspNetGenerator.from_checkpoint(checkpoint, device=device)
+        gens["contact_graspnet"] = ContactGraspNetGenerator.from_checkpoint(checkpoint, device=device,
+                                                                            forward_passes=forward_passes)
     if baseline:
         from grasping.antipodal import AntipodalGenerator
 
@@ -297,6 +299,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-open-wide-retry", action="store_true",
                    help="do not check a grasp whose hand collides at that opening again fully open")
     p.add_argument("--device", default="cpu")
+    p.add_argument("--forward-passes", type=int, default=1, help="Contact-GraspNet resamplings pooled per view")
     p.add_argument("--cache", default=str(S.DEFAULT_CACHE), help="annotation cache (imported meshes live there)")
     p.add_argument("--threads", type=int, default=0)
     a = p.parse_args(argv)
@@ -307,7 +310,9 @@ def main(argv: list[str] | None = None) -> int:
     meta = json.loads((Path(a.data) / "dataset.json").read_text())
     if meta.get("split") == "train":
         raise SystemExit("refusing to evaluate on a training-split dataset")
-    gens = load_generators(a.checkpoint, a.device, not a.no_baseline)
+    if a.forward_passes < 1:
+        raise SystemExit(f"--forward-passes must be >= 1, got {a.forward_passes}")
+    gens = load_generators(a.checkpoint, a.device, not a.no_baseline, a.forward_passes)
     if not gens:
         raise SystemExit("nothing to evaluate: give --checkpoint and/or keep the baseline")
     if a.opening_margin < 0:
@@ -319,6 +324,7 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").write_text(json.dumps({"data": str(a.data), "checkpoint": a.checkpoint,
                                                   "split": meta.get("split"), "opening_margin": a.opening_margin,
+                                                  "forward_passes": a.forward_passes,
                                                   "open_wide_retry": not a.no_open_wide_retry,
                                                   "generators": summary}, indent=1))
     (out / "records.json").write_text(json.dumps(records))

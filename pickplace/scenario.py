@@ -137,7 +137,12 @@ class GraspGeneratorConfig:
     checkpoint: str = ""  # empty: the shipped checkpoint
     score_threshold: float = 0.23
     max_grasps: int = 150
-    local_regions: bool = True
+    # Contact-GraspNet on local regions around the target (the paper's robot setting) or on the whole
+    # cloud; the shipped CPU-trained network saw whole scenes only and does better on them in the pick
+    # experiment (BENCHMARKS.md, results/).
+    local_regions: bool = False
+    # Independent resamplings of the cloud run as one batch and pooled (more contacts on a small target).
+    forward_passes: int = 4
 
 
 @dataclass
@@ -404,6 +409,12 @@ def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
     if scenario.grasp_generator.kind not in ("contact_graspnet", "antipodal"):
         _fail(source, "grasp_generator.kind",
               f"expected contact_graspnet or antipodal, got '{scenario.grasp_generator.kind}'")
+    if scenario.grasp_generator.forward_passes < 1:
+        _fail(source, "grasp_generator.forward_passes",
+              f"expected an integer >= 1, got {scenario.grasp_generator.forward_passes}")
+    if scenario.grasp_generator.max_grasps < 1:
+        _fail(source, "grasp_generator.max_grasps",
+              f"expected an integer >= 1, got {scenario.grasp_generator.max_grasps}")
 
 
 def _resolve_path(path: str, scenario: "Scenario") -> Path:

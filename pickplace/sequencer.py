@@ -108,7 +108,9 @@ def make_grasp_generator(config: GraspGeneratorConfig, kind: str | None = None):
     if kind == "contact_graspnet":
         from grasping.contact_graspnet.inference import ContactGraspNetGenerator
         network = ContactGraspNetGenerator.from_checkpoint(config.checkpoint or None,
-                                                           score_threshold=config.score_threshold)
+                                                           score_threshold=config.score_threshold,
+                                                           max_grasps=config.max_grasps,
+                                                           forward_passes=config.forward_passes)
         return functools.partial(network.predict, local_regions=config.local_regions)
     raise ValueError(f"grasp generator: expected contact_graspnet or antipodal, got {kind!r}")
 

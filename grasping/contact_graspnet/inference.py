@@ -28,16 +28,23 @@ class ContactGraspNetGenerator:
     ``precision`` of the network's grouped MLP blocks: "float32", "bfloat16", or "auto" = bfloat16 on CPUs
     with AMX (about twice as fast there; scores move by < 0.01 and confident grasp directions by < 0.1
     degree), float32 elsewhere.
+
+    ``forward_passes`` (the public release's option of the same name): the network runs on that many
+    independent resamplings of the cloud in one batch and the raw predictions are pooled before selection,
+    so that more contact candidates land on each object (most useful on a whole scene, where a small
+    object receives few of the network's contact candidates).
     """
 
     def __init__(self, model: ContactGraspNet, device: str | torch.device = "cpu", score_threshold: float = 0.23,
                  fallback_threshold: float = 0.19, max_grasps: int = 150, min_grasps: int = 5,
-                 min_points: int = 50, precision: str = "auto"):
+                 min_points: int = 50, precision: str = "auto", forward_passes: int = 1):
         if not 0.0 <= fallback_threshold <= score_threshold <= 1.0:
             raise ValueError("need 0 <= fallback_threshold <= score_threshold <= 1, got "
                              f"{fallback_threshold} and {score_threshold}")
         if max_grasps < 1 or min_grasps < 0 or min_points < 1:
             raise ValueError("max_grasps and min_points must be >= 1 and min_grasps >= 0")
+        if forward_passes < 1:
+            raise ValueError(f"forward_passes must be >= 1, got {forward_passes}")
         if precision not in ("auto", "float32", "bfloat16"):
             raise ValueError(f"precision must be 'auto', 'float32' or 'bfloat16', got {precision!r}")
         self.device = torch.device(device)
@@ -50,6 +57,7 @@ class ContactGraspNetGenerator:
         self.max_grasps = max_grasps
         self.min_grasps = min_grasps
         self.min_points = min_points
+        self.forward_passes = forward_passes
 
     @classmethod
     def from_checkpoint(cls, path: str | Path | None = None, device: str | torch.device = "cpu",
@@ -93,27 +101,32 @@ class ContactGraspNetGenerator:
                         np.concatenate([p.segment_ids for p in parts]), frame).sorted_by_score()
 
     def run_network(self, points: np.ndarray, seed: int) -> tuple[GraspSet, np.ndarray]:
-        """All M raw predictions for finite ``points`` (N, 3), and each contact's index into ``points``."""
+        """All raw predictions (M per forward pass) for finite ``points`` (N, 3), and each contact's index into
+        ``points``."""
         rng = np.random.default_rng(seed)
         n_in, n = len(points), self.model.config.n_points
-        if n_in >= n:
-            chosen = rng.choice(n_in, n, replace=False)
-        else:
-            chosen = np.concatenate([rng.permutation(n_in), rng.choice(n_in, n - n_in, replace=True)])
-        sample = points[chosen]
-        mean = sample.mean(axis=0)
-        x = torch.from_numpy((sample - mean).astype(np.float32))[None].to(self.device)
+        chosen = []
+        for _ in range(self.forward_passes):
+            if n_in >= n:
+                chosen.append(rng.choice(n_in, n, replace=False))
+            else:
+                chosen.append(np.concatenate([rng.permutation(n_in), rng.choice(n_in, n - n_in, replace=True)]))
+        chosen = np.stack(chosen)                     # (P, n)
+        sample = points[chosen]                       # (P, n, 3)
+        mean = sample.mean(axis=1, keepdims=True)     # each pass centred at its own mean
+        x = torch.from_numpy((sample - mean).astype(np.float32)).to(self.device)
         self.model.eval()
         with torch.inference_mode():
             out = self.model(x, block_dtype=self.block_dtype)
             X, widths = rep.predicted_grasps(out.points, out.z1, out.z2, out.width_logits)
             scores = torch.sigmoid(out.score_logits)
-        X = X[0].double().cpu().numpy()
-        X[:, :3, 3] += mean
-        contacts = out.points[0].double().cpu().numpy() + mean
-        idx = chosen[out.indices[0].cpu().numpy()]
-        grasps = GraspSet(X, widths[0].double().cpu().numpy(), scores[0].double().cpu().numpy(), contacts,
-                          np.full(len(idx), -1), "C")
+        X = X.double().cpu().numpy()
+        X[..., :3, 3] += mean
+        contacts = out.points.double().cpu().numpy() + mean
+        idx = np.take_along_axis(chosen, out.indices.cpu().numpy(), axis=1).reshape(-1)
+        grasps = GraspSet(X.reshape(-1, 4, 4), widths.double().cpu().numpy().reshape(-1),
+                          scores.double().cpu().numpy().reshape(-1), contacts.reshape(-1, 3), np.full(len(idx), -1),
+                          "C")
         return grasps, idx
 
     def select(self, grasps: GraspSet, on_segment: np.ndarray, segment: int | None, frame: str) -> GraspSet:

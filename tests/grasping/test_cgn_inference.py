@@ -44,6 +44,27 @@ def test_train_mode_model_is_run_in_eval_mode_and_seeds_reproduce(net, scene_clo
     assert not np.array_equal(np.sort(c.contacts, 0), np.sort(a.contacts, 0))
 
 
+def test_forward_passes_pool_independent_resamplings(net, scene_cloud):
+    """P passes run as one batch; pass 0 is the single-pass run (same seed), the others add contacts."""
+    one = ContactGraspNetGenerator(net, precision="float32")
+    three = ContactGraspNetGenerator(net, precision="float32", forward_passes=3)
+    pts = scene_cloud.points_C
+    g1, i1 = one.run_network(pts, seed=5)
+    g3, i3 = three.run_network(pts, seed=5)
+    m = len(g1)
+    assert len(g3) == 3 * m and len(i3) == 3 * m
+    np.testing.assert_array_equal(i3[:m], i1)
+    np.testing.assert_allclose(g3.X[:m], g1.X, atol=1e-5)
+    np.testing.assert_allclose(g3.scores[:m], g1.scores, atol=1e-5)
+    np.testing.assert_allclose(g3.contacts, pts[i3], atol=1e-6)  # every contact is its input point
+    assert len(np.unique(i3)) > 1.5 * len(np.unique(i1))
+    sel = ContactGraspNetGenerator(net, score_threshold=0.0, fallback_threshold=0.0, max_grasps=10 ** 6,
+                                   forward_passes=3).predict(pts, seed=5)
+    assert len(sel) == 3 * m
+    with pytest.raises(ValueError, match="forward_passes"):
+        ContactGraspNetGenerator(net, forward_passes=0)
+
+
 def test_translating_the_cloud_translates_the_grasps(net, scene_cloud):
     gen = ContactGraspNetGenerator(net, score_threshold=0.0, fallback_threshold=0.0)
     shift = np.array([0.3, -0.2, 0.5])

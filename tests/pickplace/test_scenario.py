@@ -115,6 +115,8 @@ def test_wrong_mesh_suffix(tmp_path):
     ("cameras: [{config: {depth: false}}]\n", "cameras[0].config.depth: an RGB-D camera needs depth: true"),
     ("cameras: [{config: {depth: true, z_near: 2.0, z_far: 1.0}}]\n", "cameras[0].config.z_near/z_far"),
     ("grasp_generator: {kind: magic}\n", "grasp_generator.kind: expected contact_graspnet or antipodal"),
+    ("grasp_generator: {forward_passes: 0}\n", "grasp_generator.forward_passes: expected an integer >= 1, got 0"),
+    ("grasp_generator: {max_grasps: 0}\n", "grasp_generator.max_grasps: expected an integer >= 1"),
     ("plant_config: {time_step: 0.0}\n", "plant_config.time_step: expected a discrete plant"),
 ])
 def test_semantic_errors(tmp_path, text, key):
