@@ -197,7 +197,9 @@ def make_batch(views: SceneViews, indices: list[int], n_points: int, rng: np.ran
         ps.append(positive[sel])
         Xs.append(Xc)
         ws.append(w[sel])
-    to = (lambda a: torch.from_numpy(np.stack(a)).to(device))
+    def to(a):
+        return torch.from_numpy(np.stack(a)).to(device)
+
     return to(xs), to(ps), to(Xs), to(ws)
 
 

@@ -142,7 +142,9 @@ class GraspGeneratorConfig:
     # experiment (BENCHMARKS.md, results/).
     local_regions: bool = False
     # Independent resamplings of the cloud run as one batch and pooled (more contacts on a small target).
-    forward_passes: int = 4
+    forward_passes: int = 8
+    # [m] min and max edge of the local-region cube about the target (the paper: 0.3, 0.6).
+    region_edge: list[float] = field(default_factory=lambda: [0.3, 0.6])
 
 
 @dataclass
@@ -412,6 +414,9 @@ def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
     if scenario.grasp_generator.forward_passes < 1:
         _fail(source, "grasp_generator.forward_passes",
               f"expected an integer >= 1, got {scenario.grasp_generator.forward_passes}")
+    edge = scenario.grasp_generator.region_edge
+    if len(edge) != 2 or not 0 < edge[0] <= edge[1]:
+        _fail(source, "grasp_generator.region_edge", f"expected [min, max] with 0 < min <= max [m], got {edge}")
     if scenario.grasp_generator.max_grasps < 1:
         _fail(source, "grasp_generator.max_grasps",
               f"expected an integer >= 1, got {scenario.grasp_generator.max_grasps}")

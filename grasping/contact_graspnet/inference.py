@@ -29,6 +29,8 @@ class ContactGraspNetGenerator:
     with AMX (about twice as fast there; scores move by < 0.01 and confident grasp directions by < 0.1
     degree), float32 elsewhere.
 
+    ``region_edge``: (min, max) edge of the local-region cube (the paper's 0.3, 0.6 m).
+
     ``forward_passes`` (the public release's option of the same name): the network runs on that many
     independent resamplings of the cloud in one batch and the raw predictions are pooled before selection,
     so that more contact candidates land on each object (most useful on a whole scene, where a small
@@ -37,12 +39,15 @@ class ContactGraspNetGenerator:
 
     def __init__(self, model: ContactGraspNet, device: str | torch.device = "cpu", score_threshold: float = 0.23,
                  fallback_threshold: float = 0.19, max_grasps: int = 150, min_grasps: int = 5,
-                 min_points: int = 50, precision: str = "auto", forward_passes: int = 1):
+                 min_points: int = 50, precision: str = "auto", forward_passes: int = 1,
+                 region_edge: tuple[float, float] = (0.3, 0.6)):
         if not 0.0 <= fallback_threshold <= score_threshold <= 1.0:
             raise ValueError("need 0 <= fallback_threshold <= score_threshold <= 1, got "
                              f"{fallback_threshold} and {score_threshold}")
         if max_grasps < 1 or min_grasps < 0 or min_points < 1:
             raise ValueError("max_grasps and min_points must be >= 1 and min_grasps >= 0")
+        if not 0 < region_edge[0] <= region_edge[1]:
+            raise ValueError(f"region_edge must be (min, max) with 0 < min <= max [m], got {region_edge}")
         if forward_passes < 1:
             raise ValueError(f"forward_passes must be >= 1, got {forward_passes}")
         if precision not in ("auto", "float32", "bfloat16"):
@@ -58,6 +63,7 @@ class ContactGraspNetGenerator:
         self.min_grasps = min_grasps
         self.min_points = min_points
         self.forward_passes = forward_passes
+        self.region_edge = (float(region_edge[0]), float(region_edge[1]))
 
     @classmethod
     def from_checkpoint(cls, path: str | Path | None = None, device: str | torch.device = "cpu",
@@ -88,7 +94,7 @@ class ContactGraspNetGenerator:
             parts += [self.select(grasps, on, s, frame) for s in np.unique(segs[segs >= 0])]
         else:
             for s in np.unique(segs[segs >= 0]):
-                region = np.flatnonzero(local_region_mask(points, points[segs == s]))
+                region = np.flatnonzero(local_region_mask(points, points[segs == s], self.region_edge))
                 if len(region) < self.min_points:
                     continue
                 grasps, idx = self.run_network(points[region], seed + int(s))
@@ -152,10 +158,11 @@ def _has_amx() -> bool:
     return bool(getattr(torch.cpu, "_is_amx_tile_supported", lambda: False)())
 
 
-def local_region_mask(points: np.ndarray, segment_points: np.ndarray) -> np.ndarray:
-    """(N,) mask of ``points`` inside the axis-aligned cube of edge clip(2 x extent, 0.3, 0.6) m centred on
+def local_region_mask(points: np.ndarray, segment_points: np.ndarray,
+                      edge: tuple[float, float] = (0.3, 0.6)) -> np.ndarray:
+    """(N,) mask of ``points`` inside the axis-aligned cube of edge clip(2 x extent, *edge) m centred on
     the segment's centroid (extent = largest side of the segment's bounding box)."""
     centre = segment_points.mean(axis=0)
     extent = (segment_points.max(axis=0) - segment_points.min(axis=0)).max()
-    half = np.clip(2 * extent, 0.3, 0.6) / 2
+    half = np.clip(2 * extent, edge[0], edge[1]) / 2
     return np.all(np.abs(points - centre) <= half, axis=1)

@@ -126,9 +126,10 @@ def build_rig(obj: ProceduralObject) -> GraspRig:
     mass = float(np.clip(DENSITY * obj.volume, 0.02, 1.5))
     com = np.asarray(mesh.center_mass) if mesh.is_volume else mesh.centroid
     inertia = np.asarray(mesh.moment_inertia) * (mass / max(mesh.mass, 1e-12))
-    I = RotationalInertia(inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2], inertia[1, 2])
+    I_Bcm = RotationalInertia(inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2],
+                              inertia[1, 2])
     instance = plant.AddModelInstance("object")
-    body = plant.AddRigidBody("object", instance, SpatialInertia.MakeFromCentralInertia(mass, com, I))
+    body = plant.AddRigidBody("object", instance, SpatialInertia.MakeFromCentralInertia(mass, com, I_Bcm))
     for k, verts in enumerate(convex_pieces(obj)):
         props = ProximityProperties()
         AddContactMaterial(dissipation=3.0, friction=CoulombFriction(MU_STATIC, MU_DYNAMIC), properties=props)

@@ -63,6 +63,8 @@ def test_forward_passes_pool_independent_resamplings(net, scene_cloud):
     assert len(sel) == 3 * m
     with pytest.raises(ValueError, match="forward_passes"):
         ContactGraspNetGenerator(net, forward_passes=0)
+    with pytest.raises(ValueError, match="region_edge"):
+        ContactGraspNetGenerator(net, region_edge=(0.6, 0.3))
 
 
 def test_translating_the_cloud_translates_the_grasps(net, scene_cloud):
@@ -121,6 +123,10 @@ def test_local_region_cube():
     assert local_region_mask(pts, seg).tolist() == [True, True, False]
     big = np.array([[0.0, 0, 0], [0.5, 0, 0]])              # extent 0.5 -> edge 0.6 (upper clip)
     assert local_region_mask(np.array([[0.25 + 0.29, 0, 0], [0.25 + 0.31, 0, 0]]), big).tolist() == [True, False]
+    # a fixed 0.8 m cube (edge range (0.8, 0.8)) whatever the segment's extent
+    assert local_region_mask(pts, seg, (0.8, 0.8)).tolist() == [True, True, True]
+    assert local_region_mask(np.array([[0.05 + 0.39, 0, 0], [0.05 + 0.41, 0, 0]]), seg, (0.8, 0.8)).tolist() == [
+        True, False]
 
 
 def test_bad_input(net, scene_cloud):
