@@ -51,11 +51,8 @@ train-data: $(STAMP)
 	$(GEN) scenes --split heldout --objects 150 --count 40 --out .cache/grasping/datasets/heldout --workers 2
 	$(GEN) scenes --split train --objects 1200 --count 2000 --out .cache/grasping/datasets/train --workers 2
 
-# 10000 iterations, then resumed to 18000 (the learning rate is recomputed for the longer schedule:
-# back up to 3e-4, decaying to 1e-4): the shipped checkpoint's recipe (models/contact_graspnet/MODEL_CARD.md).
 train: $(STAMP)
 	$(BIN)/python -m grasping.train --config grasping/configs/cpu_small.yaml
-	$(BIN)/python -m grasping.train --config grasping/configs/cpu_small.yaml --iterations 18000
 
 evaluate: $(STAMP)
 	$(BIN)/python -m grasping.evaluate --checkpoint .cache/grasping/runs/cpu_small/checkpoint_last.pt \
