@@ -45,6 +45,8 @@ from grasping.data.annotate import (
 
 COVERAGE_RADIUS = 0.02
 MIN_SEGMENT_POINTS = 50
+MIN_CURVE_GRASPS = 20
+"""A point of the success-vs-coverage curve needs at least this many grasps above its threshold."""
 OPENING_MARGIN = 0.01
 """Default commanded opening = contact width + this (m), capped at gripper.MAX_OPENING."""
 
@@ -225,6 +227,8 @@ def summarize(records: dict) -> dict:
         thresholds = np.unique(np.quantile(scores, np.linspace(0, 1, 21))) if len(scores) else []
         for thr in thresholds[::-1]:
             sel = scores >= thr
+            if sel.sum() < min(MIN_CURVE_GRASPS, len(scores)):
+                continue  # a success rate of a handful of grasps is noise, not a point of the curve
             covered = total = 0
             for c in rec["coverage"]:
                 sc = np.array(c["scores"])

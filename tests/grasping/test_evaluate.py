@@ -78,3 +78,15 @@ def test_refuses_training_data(tmp_path):
     (tmp_path / "dataset.json").write_text(json.dumps({"split": "train"}))
     with pytest.raises(SystemExit):
         E.main(["--data", str(tmp_path), "--out", str(tmp_path / "o")])
+
+
+def test_curve_points_need_enough_grasps():
+    """The best-scored grasp alone (a failure here) is not a point of the curve; 40 grasps make 2 points."""
+    scores = np.linspace(1.0, 0.0, 40)
+    grasps = [{"scene": 0, "view": 0, "score": float(s), "segment": 0, "positive": i > 0} for i, s in enumerate(scores)]
+    rec = {"g": {"grasps": grasps, "objects": [{"top1_analytic": False, "top10_analytic": 0.9, "top1_physics": None,
+                                               "n_grasps": 40}],
+                 "coverage": [{"scores": scores.tolist(), "gt_near": [0, 5, 39, -1], "n_gt": 4, "seconds": 0.1}]}}
+    curve = E.summarize(rec)["g"]["curve"]
+    assert all(p["success"] > 0.9 for p in curve)          # never the lone failing top grasp
+    assert curve[-1]["coverage"] == 0.75 and curve[-1]["success"] == 39 / 40
