@@ -13,10 +13,7 @@ cheapest checks first:
    segment there give `other_object_between_fingers`, and the lift is checked against the other
    segments: `lift_collides_with_cloud`); with `open_wide_retry`, a grasp whose hand hits the cloud is
    checked once more with the hand fully open (a predicted width that is too small puts a finger inside
-   the object), and keeps that opening (`GraspCandidate.opening`) if it passes; a grasp that still hits
-   the cloud is retried backed off along its approach axis by each of `retry_backoff` in turn (a grasp
-   placed a little too deep puts the palm or the finger roots into the object), at its opening and
-   fully open, and keeps the first pose that passes (`GraspCandidate.backoff`, X_WG moved);
+   the object), and keeps that opening (`GraspCandidate.opening`) if it passes;
 4. only for survivors, in score order: Drake InverseKinematics to the grasp (seeded from the current
    and the nominal configuration, cost: joint distance from the current one), then to the pre-grasp
    and lift poses seeded from the grasp solution, joint limits enforced (`ik_failed_grasp`,
@@ -270,7 +267,6 @@ class GraspCandidate:
     width: float
     opening: float  # hand opening used for the checks [m]
     segment_id: int
-    backoff: float = 0.0  # [m] X_WG was moved back along its approach axis by this to clear the cloud
     reason: Reason = Reason.NOT_EVALUATED
     twin: bool = False
     X_WG_pregrasp: np.ndarray | None = None
@@ -379,8 +375,6 @@ def filter_grasps(scene: PlanningScene, grasps, q_current, cloud=None, *, segmen
             reason = _cheap_checks(c, scene, scene_cloud, config, shapes, shoulder_W)
             if reason is not None:
                 c.opening, reason = narrow, Reason.HAND_COLLIDES_WITH_CLOUD
-        if reason is Reason.HAND_COLLIDES_WITH_CLOUD and config.retry_backoff:
-            reason = _backoff_retry(c, scene, scene_cloud, config, shapes, shoulder_W)
         c.reason = reason if reason is not None else Reason.NOT_EVALUATED
         if reason is None:
             survivors.append(c)
@@ -403,25 +397,6 @@ def filter_grasps(scene: PlanningScene, grasps, q_current, cloud=None, *, segmen
     feasible.sort(key=lambda c: (-c.score, c.joint_distance))
     timings["total"] = time.perf_counter() - t_start
     return FilterResult(feasible=feasible, candidates=candidates, timings=timings, ik_solves=ik_solves)
-
-
-def _backoff_retry(c: GraspCandidate, scene: PlanningScene, cloud: SceneCloud, config: PlannerConfig,
-                   shapes: dict, shoulder_W: np.ndarray) -> Reason | None:
-    """The cheap checks again with X_WG moved back along its approach by each of config.retry_backoff, at
-    the candidate's opening and (with open_wide_retry) fully open; the first clear pose is kept, else the
-    candidate is left as it was and HAND_COLLIDES_WITH_CLOUD returned."""
-    X0, opening0 = c.X_WG.copy(), c.opening
-    openings = [opening0] + ([MAX_OPENING] if config.open_wide_retry and opening0 < MAX_OPENING else [])
-    for d in config.retry_backoff:
-        c.X_WG = X0.copy()
-        c.X_WG[:3, 3] -= d * X0[:3, 2]
-        for opening in openings:
-            c.opening = opening
-            if _cheap_checks(c, scene, cloud, config, shapes, shoulder_W) is None:
-                c.backoff = float(d)
-                return None
-    c.X_WG, c.opening = X0, opening0
-    return Reason.HAND_COLLIDES_WITH_CLOUD
 
 
 def _cheap_checks(c: GraspCandidate, scene: PlanningScene, cloud: SceneCloud, config: PlannerConfig,

@@ -159,8 +159,6 @@ class PlannerConfig:
     target_margin: float = 0.0  # [m] the same for points of the grasped segment (when labels are known)
     width_margin: float = 0.01  # [m] the open hand is checked at grasp width + this (capped at 0.08)
     open_wide_retry: bool = True  # a grasp whose open hand hits the cloud is checked again fully open
-    # [m] a grasp whose hand still hits the cloud is retried backed off along its approach by these, in turn
-    retry_backoff: list[float] = field(default_factory=lambda: [0.01, 0.02])
     static_margin: float = 0.002  # [m] hand boxes grown by this against table, bin and known boxes
     max_approach_up: float = 0.5  # largest world-z component of the approach axis (0.5: 30 deg upwards)
     arm_cloud_margin: float = 0.005  # [m] arm link spheres vs cloud points
@@ -416,9 +414,6 @@ def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
     if scenario.grasp_generator.forward_passes < 1:
         _fail(source, "grasp_generator.forward_passes",
               f"expected an integer >= 1, got {scenario.grasp_generator.forward_passes}")
-    backoff = scenario.planner.retry_backoff
-    if any(not 0 < d <= 0.05 for d in backoff):
-        _fail(source, "planner.retry_backoff", f"expected distances in (0, 0.05] m, got {backoff}")
     edge = scenario.grasp_generator.region_edge
     if len(edge) != 2 or not 0 < edge[0] <= edge[1]:
         _fail(source, "grasp_generator.region_edge", f"expected [min, max] with 0 < min <= max [m], got {edge}")

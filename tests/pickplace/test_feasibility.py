@@ -256,26 +256,3 @@ def test_too_narrow_width_is_retried_fully_open(scene, cloud, filtered):
     strict = filter_grasps(scene, grasps, scene.q_nominal, points, segments=segments,
                            config=PlannerConfig(open_wide_retry=False))
     assert strict.reasons == [Reason.HAND_COLLIDES_WITH_CLOUD.value]
-
-
-def test_too_deep_grasp_is_retried_backed_off(scene, cloud):
-    """Pads 5.5 cm below A's top put the palm 1.8 cm into the box; backed off 2 cm (1 cm is not enough)
-    the hand clears it, and the candidate carries the moved pose."""
-    points, segments = cloud
-    X = top_down(A_CENTER + [0, 0, -0.005], np.pi / 2)[None]
-    grasps = GraspSet(X, np.array([0.05]), np.ones(1), X[:, :3, 3], np.array([1]), "W")
-    strict = filter_grasps(scene, grasps, scene.q_nominal, points, segments=segments,
-                           config=PlannerConfig(retry_backoff=[]))
-    assert strict.reasons == [Reason.HAND_COLLIDES_WITH_CLOUD.value]
-    assert strict.candidates[0].backoff == 0.0
-    result = filter_grasps(scene, grasps, scene.q_nominal, points, segments=segments)
-    c = result.candidates[0]
-    assert c.reason == Reason.FEASIBLE and c.backoff == pytest.approx(0.02)
-    np.testing.assert_allclose(c.X_WG[:3, 3], X[0, :3, 3] + [0, 0, 0.02], atol=1e-12)
-    np.testing.assert_allclose(c.X_WG[:3, :3], X[0, :3, :3], atol=1e-12)
-    # an impossible grasp (through B) is left as it was
-    Xb = top_down([0.55, 0.06, 0.08])[None]
-    bad = filter_grasps(scene, GraspSet(Xb, np.array([0.05]), np.ones(1), Xb[:, :3, 3], np.array([2]), "W"),
-                        scene.q_nominal, points, segments=segments)
-    assert bad.reasons == [Reason.HAND_COLLIDES_WITH_CLOUD.value] and bad.candidates[0].backoff == 0.0
-    np.testing.assert_allclose(bad.candidates[0].X_WG, Xb[0])

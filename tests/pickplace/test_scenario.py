@@ -118,7 +118,6 @@ def test_wrong_mesh_suffix(tmp_path):
     ("grasp_generator: {forward_passes: 0}\n", "grasp_generator.forward_passes: expected an integer >= 1, got 0"),
     ("grasp_generator: {max_grasps: 0}\n", "grasp_generator.max_grasps: expected an integer >= 1"),
     ("grasp_generator: {region_edge: [0.6, 0.3]}\n", "grasp_generator.region_edge: expected [min, max]"),
-    ("planner: {retry_backoff: [0.01, 0.2]}\n", "planner.retry_backoff: expected distances in (0, 0.05] m"),
     ("plant_config: {time_step: 0.0}\n", "plant_config.time_step: expected a discrete plant"),
 ])
 def test_semantic_errors(tmp_path, text, key):
