@@ -329,12 +329,13 @@ def filter_grasps(scene: PlanningScene, grasps, q_current, cloud=None, *, segmen
     `cloud` (with optional per-point `segments`) is the observed scene; it is cleaned with
     SceneCloud.make (static geometry and the robot at `q_current` removed) unless `scene_cloud` is
     given. A GraspSet in another frame F needs X_WF. `max_feasible` (default config.max_feasible,
-    0 = all) caps the number of feasible grasps searched for. With `time_limit` [s] the IK stage stops
-    there; the grasps it did not reach stay `not_evaluated`.
+    0 = all) caps the number of feasible grasps searched for. With `time_limit` [s of this process's CPU
+    time, so that machine load does not change the result] the IK stage stops there; the grasps it did
+    not reach stay `not_evaluated`.
     """
     config = config or PlannerConfig()
     timings = {"cloud": 0.0, "cheap_checks": 0.0, "ik": 0.0, "arm_checks": 0.0}
-    t_start = time.perf_counter()
+    t_start, cpu_start = time.perf_counter(), time.process_time()
     q_current = np.asarray(q_current, dtype=float)
     q_nominal = scene.q_nominal if q_nominal is None else np.asarray(q_nominal, dtype=float)
     max_feasible = config.max_feasible if max_feasible is None else max_feasible
@@ -383,11 +384,11 @@ def filter_grasps(scene: PlanningScene, grasps, q_current, cloud=None, *, segmen
     # Stage 4: IK and arm checks, in score order.
     feasible: list[GraspCandidate] = []
     ik_solves = 0
-    t_end = None if time_limit is None else t_start + time_limit
+    t_end = None if time_limit is None else cpu_start + time_limit  # CPU seconds, as the planner's budgets
     for c in survivors:
         if max_feasible and len(feasible) >= max_feasible:
             break
-        if t_end is not None and time.perf_counter() > t_end:
+        if t_end is not None and time.process_time() > t_end:
             break
         reason, n_ik = _ik_checks(c, scene, scene_cloud, config, q_current, q_nominal, timings)
         ik_solves += n_ik

@@ -19,7 +19,9 @@ Within 10 % of the duration from either end the clearance bound drops to that en
 (minus 1 mm), so that an end next to an object (a pre-grasp) is allowed, but never approached closer.
 Time: each initial guess gets at most `kto_attempt_time` (and 40 % / 50 % of what is left), the RRT the
 rest. SNOPT is stopped at the deadline by a zero cost that raises (Drake turns the exception into a
-termination), so a query overruns `time_limit` only by the final dense check.
+termination), so a query overruns `time_limit` only by the final dense check. Budgets are CPU seconds of
+this process (`time.process_time`), not wall-clock: other jobs on the machine do not shorten a query, so
+the same seed gives the same plan however loaded the machine is.
 
 Straight-line Cartesian motions (`plan_cartesian_line`): IK at poses every `cartesian_step` along the
 line, each seeded from the previous solution with a joint-distance cost (continuity), a cubic spline
@@ -99,12 +101,14 @@ class PickPlan:
 
 
 class _Deadline:
+    """A budget of CPU seconds of this process (see the module docstring: load-independent)."""
+
     def __init__(self, seconds: float):
-        self.t_end = time.perf_counter() + seconds
+        self.t_end = time.process_time() + seconds
 
     @property
     def left(self) -> float:
-        return self.t_end - time.perf_counter()
+        return self.t_end - time.process_time()
 
     @property
     def expired(self) -> bool:
@@ -491,14 +495,14 @@ def plan_joint_motion(scene: PlanningScene, q_start, q_goal, config: PlannerConf
 def plan_to_pose(scene: PlanningScene, q_start, X_WG, config: PlannerConfig | None = None, **kwargs) -> PlanResult:
     """IK of the gripper to X_WG (seeded from q_start and the nominal configuration), then a free motion."""
     config = config or PlannerConfig()
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     ik = solve_ik(scene, X_WG, [q_start, scene.q_nominal], q_reference=q_start,
                   position_tolerance=config.ik_position_tolerance,
                   orientation_tolerance=config.ik_orientation_tolerance)
     if not ik.success:
         return PlanResult(False, "ik_failed", None, "none", {"ik": ik.solve_time, "total": time.perf_counter() - t0},
                           float("nan"), ["ik: no solution within joint limits"])
-    kwargs.setdefault("time_limit", config.time_limit - (time.perf_counter() - t0))
+    kwargs.setdefault("time_limit", config.time_limit - (time.process_time() - cpu0))
     result = plan_joint_motion(scene, q_start, ik.q, config, **kwargs)
     result.timings["ik"] = ik.solve_time
     result.timings["total"] = time.perf_counter() - t0
