@@ -358,3 +358,18 @@ def test_demo_scene_pick_from_the_rendered_cloud(demo_path):
     assert counts.get("feasible", 0) >= 1
     assert 1.0 < duration < 20.0
     assert timings["total"] > 0
+
+
+def test_planning_budget_is_cpu_time_not_wall_clock():
+    """Waiting (another job holding the core) does not use up a query's budget; computing does."""
+    import time as _time
+
+    from pickplace.planner import _Deadline
+
+    d = _Deadline(0.05)
+    _time.sleep(0.15)
+    assert not d.expired and d.left > 0.0
+    t_end = _time.process_time() + 0.06
+    while _time.process_time() < t_end:
+        pass
+    assert d.expired
