@@ -200,13 +200,7 @@ def import_mesh(path: str | Path, mesh_dir: str | Path, scale: float = 1.0, name
     if not lo <= ext <= hi:
         raise ValueError(f"{path}: longest side {ext:.4g} m after scale {scale:g}, expected {lo:g}..{hi:g} m "
                          "(household size; use --scale 0.001 for a file in millimetres)")
-    whole = trimesh.util.concatenate(parts)
-    com = sum(p.center_mass * p.volume for p in parts) / sum(p.volume for p in parts)
-    transforms, probs = trimesh.poses.compute_stable_poses(whole, center_mass=com, n_samples=1)
-    R = transforms[int(np.argmax(probs))]
-    for p in parts:
-        p.apply_transform(R)
-    parts = _canonical(parts)
+    parts = _canonical(_rest_on_most_probable_face(parts))
     out = Path(mesh_dir)
     out.mkdir(parents=True, exist_ok=True)
     arrays = {}
@@ -375,6 +369,18 @@ def _clean(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     if mesh.volume < 0:
         mesh.invert()
     return mesh
+
+
+def _rest_on_most_probable_face(parts: list[trimesh.Trimesh]) -> list[trimesh.Trimesh]:
+    """The parts turned (in place) onto the most probable resting face of their union (quasi-static drop
+    onto its hull faces, trimesh), the centre of mass from the part volumes."""
+    whole = trimesh.util.concatenate(parts)
+    com = sum(p.center_mass * p.volume for p in parts) / sum(p.volume for p in parts)
+    transforms, probs = trimesh.poses.compute_stable_poses(whole, center_mass=com, n_samples=1)
+    R = transforms[int(np.argmax(probs))]
+    for p in parts:
+        p.apply_transform(R)
+    return parts
 
 
 def _canonical(parts: list[trimesh.Trimesh]) -> list[trimesh.Trimesh]:
@@ -556,16 +562,10 @@ def _union(rng):
         m.apply_transform(trimesh.transformations.random_rotation_matrix(rng.random(3)))
         anchor = parts[int(rng.integers(len(parts)))]
         # attach on the anchor's surface so that the parts overlap
-        pts = anchor.sample(1) if False else anchor.vertices[int(rng.integers(len(anchor.vertices)))]
+        pts = anchor.vertices[int(rng.integers(len(anchor.vertices)))]
         m.apply_translation(pts - m.centroid + 0.3 * (anchor.centroid - pts))
         parts.append(m)
-    # rest it in its most probable stable pose (quasi-static drop onto its hull faces)
-    whole = trimesh.util.concatenate(parts)
-    com = sum(p.center_mass * p.volume for p in parts) / sum(p.volume for p in parts)
-    transforms, probs = trimesh.poses.compute_stable_poses(whole, center_mass=com, n_samples=1)
-    R = transforms[int(np.argmax(probs))]
-    for p in parts:
-        p.apply_transform(R)
+    parts = _rest_on_most_probable_face(parts)
     ext = np.ptp(np.vstack([p.vertices for p in parts]), axis=0)
     if ext.max() > 0.3:
         s = 0.3 / ext.max()
