@@ -74,22 +74,19 @@ class SceneGeometry:
 
 
 def scene_labels(geo: SceneGeometry, X_WG: np.ndarray, widths: np.ndarray, mu: float = FRICTION,
-                 margin: float | None = OPENING_MARGIN, open_wide_retry: bool = True) -> dict:
+                 margin: float = OPENING_MARGIN, open_wide_retry: bool = True) -> dict:
     """Analytic labels of hand poses X_WG (N, 4, 4) with contact widths (N,) in a scene (see the module
     docstring): {"positive", "collision_free", "friction_ok", "object" (index of the object both contacts lie
     on, -1), "opening" (the opening the label holds for, m)}.
 
-    The hand is checked at width + ``margin`` (None: the annotation's ``gripper.opening_for_width``) and,
+    The hand is checked at width + ``margin`` (``gripper.EXTRA_OPENING``: the annotation's opening) and,
     with ``open_wide_retry``, the grasps that fail there are checked again fully open."""
     X_WG = np.asarray(X_WG, dtype=np.float64).reshape(-1, 4, 4)
     n = len(X_WG)
     widths = np.asarray(widths, dtype=np.float64)
-    if margin is None:
-        openings = gripper.opening_for_width(widths)
-    else:
-        if margin < 0:
-            raise ValueError(f"opening margin must be >= 0 m, got {margin}")
-        openings = np.clip(widths + margin, 0.0, gripper.MAX_OPENING)
+    if margin < 0:
+        raise ValueError(f"opening margin must be >= 0 m, got {margin}")
+    openings = np.clip(widths + margin, 0.0, gripper.MAX_OPENING)
     out = _labels_at(geo, X_WG, openings, mu)
     if open_wide_retry and n:
         retry = np.flatnonzero(~out["positive"] & (openings < gripper.MAX_OPENING))

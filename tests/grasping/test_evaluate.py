@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from grasping import evaluate as E
+from grasping import gripper
 from grasping import train as T
 from grasping.data import scenes as S
 from grasping.data.tiny import make_tiny_dataset
@@ -40,10 +41,10 @@ def test_scene_labels_check_the_commanded_opening(heldout):
     geo = E.SceneGeometry(scene)
     idx = np.random.default_rng(1).choice(len(scene.X_WG), 60, replace=False)
     X, w = scene.X_WG[idx], scene.widths[idx]
-    keep = E.scene_labels(geo, X, w, margin=None, open_wide_retry=False)["positive"] & (w > 0.01)
+    keep = E.scene_labels(geo, X, w, margin=gripper.EXTRA_OPENING, open_wide_retry=False)["positive"] & (w > 0.01)
     assert keep.sum() >= 10
     X, w = X[keep], w[keep] - 0.006
-    tight = E.scene_labels(geo, X, w, margin=None, open_wide_retry=False)
+    tight = E.scene_labels(geo, X, w, margin=gripper.EXTRA_OPENING, open_wide_retry=False)
     assert tight["positive"].mean() < 0.2 and np.allclose(tight["opening"], w + 0.005)
     default = E.scene_labels(geo, X, w)
     assert default["positive"].mean() > 0.8
