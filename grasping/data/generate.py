@@ -27,7 +27,7 @@ import numpy as np
 from tqdm import tqdm
 
 from grasping.data.annotate import DEFAULT_CACHE, annotate_cached, annotation_path, mesh_dir
-from grasping.data.objects import import_mesh, imported_mesh_ids, object_id
+from grasping.data.objects import import_mesh, imported_mesh_ids, mesh_name, object_id
 from grasping.parallel import add_executor_arguments, map_tasks
 
 
@@ -51,11 +51,12 @@ def cmd_import_meshes(a) -> int:
     out = mesh_dir(a.cache)
     names = {}
     for f in files:
-        names.setdefault(f.stem, []).append(f)
+        names.setdefault(mesh_name(f), []).append(f)  # the name import_mesh stores the object under
     clashes = {k: v for k, v in names.items() if len(v) > 1}
     if clashes:
         k, v = next(iter(clashes.items()))
-        raise SystemExit(f"import-meshes: {len(v)} files are named {k!r} ({v[0]}, {v[1]}); names must be unique")
+        raise SystemExit(f"import-meshes: {len(v)} files become object {k!r} ({v[0]}, {v[1]}); names must be "
+                         "unique")
     failed = 0
     for f in tqdm(files, desc="import", file=sys.stderr):
         try:

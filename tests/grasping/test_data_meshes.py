@@ -80,3 +80,12 @@ def test_cli_imports_annotates_and_builds_scenes_from_user_meshes(tmp_path, caps
     data = S.load_scene(out / "scene_000000.npz")
     assert set(map(str, data["object_ids"])) == {"mesh-block", "mesh-can"}
     assert len(data["pos_index"]) > 50  # labelled contact points on the rendered user objects
+
+
+def test_cli_refuses_files_that_become_the_same_object(tmp_path):
+    """'a b.obj' and 'a_b.stl' would both be stored as mesh-a_b: refused before anything is written."""
+    _write(tmp_path / "in", "a b.obj", trimesh.creation.box([0.05, 0.05, 0.05]))
+    _write(tmp_path / "in" / "sub", "a_b.stl", trimesh.creation.box([0.06, 0.05, 0.05]))
+    with pytest.raises(SystemExit, match="become object 'a_b'"):
+        generate.main(["import-meshes", str(tmp_path / "in"), "--cache", str(tmp_path / "cache")])
+    assert imported_mesh_ids(mesh_dir(tmp_path / "cache")) == []
