@@ -111,7 +111,8 @@ def make_grasp_generator(config: GraspGeneratorConfig, kind: str | None = None):
                                                            score_threshold=config.score_threshold,
                                                            max_grasps=config.max_grasps,
                                                            forward_passes=config.forward_passes,
-                                                           region_edge=tuple(config.region_edge))
+                                                           region_edge=tuple(config.region_edge),
+                                                           refine_widths=config.refine_widths)
         return functools.partial(network.predict, local_regions=config.local_regions)
     raise ValueError(f"grasp generator: expected contact_graspnet or antipodal, got {kind!r}")
 

@@ -5,7 +5,9 @@ Pipeline (paper, Sec. IV-A): drop non-finite points, optionally crop a local reg
 network's point count, centre at the mean, run the network in eval mode, rebuild 6-DoF grasps, then select:
 contacts with score > 0.23 (0.19 for a segment with fewer than ``min_grasps``), farthest-point-sampled
 down to at most 150 per segment (or per scene). With segments, a grasp belongs to the segment of its
-contact point, and grasps on no segment (id < 0) are dropped.
+contact point, and grasps on no segment (id < 0) are dropped. Last, unless ``refine_widths`` is off,
+each grasp is widened and re-centred along its closing axis to the observed points between its fingers
+(:func:`grasping.refine.refine_widths`; not in the paper).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from grasping.cloud import checked_cloud
 from grasping.contact_graspnet import ops
 from grasping.contact_graspnet import representation as rep
 from grasping.contact_graspnet.model import ContactGraspNet
+from grasping.refine import refine_widths
 from grasping.types import GraspSet
 
 
@@ -35,12 +38,15 @@ class ContactGraspNetGenerator:
     independent resamplings of the cloud in one batch and the raw predictions are pooled before selection,
     so that more contact candidates land on each object (most useful on a whole scene, where a small
     object receives few of the network's contact candidates).
+
+    ``refine_widths``: correct each selected grasp's width and centre on the cloud of its segment
+    (:mod:`grasping.refine`); off gives the network's own widths.
     """
 
     def __init__(self, model: ContactGraspNet, device: str | torch.device = "cpu", score_threshold: float = 0.23,
                  fallback_threshold: float = 0.19, max_grasps: int = 150, min_grasps: int = 5,
                  min_points: int = 50, precision: str = "auto", forward_passes: int = 1,
-                 region_edge: tuple[float, float] = (0.3, 0.6)):
+                 region_edge: tuple[float, float] = (0.3, 0.6), refine_widths: bool = True):
         if not 0.0 <= fallback_threshold <= score_threshold <= 1.0:
             raise ValueError("need 0 <= fallback_threshold <= score_threshold <= 1, got "
                              f"{fallback_threshold} and {score_threshold}")
@@ -64,6 +70,7 @@ class ContactGraspNetGenerator:
         self.min_points = min_points
         self.forward_passes = forward_passes
         self.region_edge = (float(region_edge[0]), float(region_edge[1]))
+        self.refine_widths = bool(refine_widths)
 
     @classmethod
     def from_checkpoint(cls, path: str | Path | None = None, device: str | torch.device = "cpu",
@@ -102,9 +109,12 @@ class ContactGraspNetGenerator:
         parts = [p for p in parts if len(p)]
         if not parts:
             return GraspSet.empty(frame)
-        return GraspSet(np.concatenate([p.X for p in parts]), np.concatenate([p.widths for p in parts]),
-                        np.concatenate([p.scores for p in parts]), np.concatenate([p.contacts for p in parts]),
-                        np.concatenate([p.segment_ids for p in parts]), frame).sorted_by_score()
+        grasps = GraspSet(np.concatenate([p.X for p in parts]), np.concatenate([p.widths for p in parts]),
+                          np.concatenate([p.scores for p in parts]), np.concatenate([p.contacts for p in parts]),
+                          np.concatenate([p.segment_ids for p in parts]), frame).sorted_by_score()
+        if self.refine_widths:
+            grasps = refine_widths(grasps, points, segs)
+        return grasps
 
     def run_network(self, points: np.ndarray, seed: int) -> tuple[GraspSet, np.ndarray]:
         """All raw predictions (M per forward pass) for finite ``points`` (N, 3), and each contact's index into

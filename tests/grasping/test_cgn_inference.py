@@ -101,6 +101,25 @@ def test_segments_assign_grasps_by_contact_point(net, scene_cloud):
     np.testing.assert_array_equal(segs[nearest], g.segment_ids)
 
 
+def test_refinement_only_widens_and_moves_along_the_closing_axis(net, scene_cloud):
+    _constant_scores(net, 0.9)
+    with torch.no_grad():  # every width in the 8-16 mm bin: too narrow for most of the scene's objects
+        net.width_head.out.weight.zero_()
+        net.width_head.out.bias.copy_(torch.arange(10) == 1)
+    segs = scene_cloud.segments.copy()
+    segs[segs == 0] = -1
+    raw = ContactGraspNetGenerator(net, refine_widths=False).predict(scene_cloud.points_C, segments=segs, seed=2)
+    wide = ContactGraspNetGenerator(net).predict(scene_cloud.points_C, segments=segs, seed=2)
+    np.testing.assert_allclose(raw.contacts, wide.contacts)
+    np.testing.assert_allclose(raw.X[:, :3, :3], wide.X[:, :3, :3])
+    assert np.all(wide.widths >= raw.widths) and np.any(wide.widths > raw.widths + 0.005)
+    assert np.all(wide.widths <= 0.075 + 1e-9)
+    move = np.einsum("nij,ni->nj", raw.X[:, :3, :3], wide.X[:, :3, 3] - raw.X[:, :3, 3])  # in G
+    np.testing.assert_allclose(move[:, [0, 2]], 0.0, atol=1e-7)
+    changed = wide.widths > raw.widths
+    assert np.all(np.abs(move[changed, 1]) > 0) and np.all(move[~changed, 1] == 0)
+
+
 def test_local_regions_run_one_crop_per_segment(net, scene_cloud):
     _constant_scores(net, 0.9)
     segs = scene_cloud.segments.copy()

@@ -1,0 +1,91 @@
+"""Grasp widths corrected on the observed cloud: widen and re-centre along the closing axis.
+
+A contact grasp puts one finger at its contact c and the other at c + w b (b = +-y of G). A width
+predicted too small (the network's widths are 8 mm bins, and its procedural training objects are thinner
+on average than household ones) puts that second finger inside the object, where no opening of the hand
+fixes it because the hand's centre sits too close to c. The observed points the fingers would sweep over
+tell the width directly: those in the fingers' slab of G (|x| <= FINGER_HALF_DEPTH, z from the finger
+bodies to the pad tips), connected to the contact along y (gaps < ``max_gap``), must lie between the
+pads. :func:`refine_widths` widens each grasp to that extent and moves G along its y axis so the extent
+is centred; a grasp whose extent exceeds MAX_GRASP_WIDTH, or already fits, keeps its pose and width.
+Only translation along G's y changes: the approach, the depth and the contact stay the network's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from grasping import gripper
+from grasping.types import GraspSet
+
+FINGER_HALF_DEPTH = 0.0105
+"""[m] half of the finger body's extent along x of G (the pads are 0.009)."""
+FINGER_Z = (0.0584, gripper.BASELINE_DEPTH + 0.009)
+"""[m] z range in G swept by the fingers: bottom of the finger bodies to the tips of the pads."""
+MAX_GAP = 0.01
+"""[m] points further than this along y from the contact's cluster belong to something else."""
+
+
+def refine_widths(grasps: GraspSet, points: np.ndarray, segments: np.ndarray | None = None,
+                  max_gap: float = MAX_GAP) -> GraspSet:
+    """``grasps`` with widths and positions corrected on ``points`` (N, 3), in the grasps' frame.
+
+    With ``segments`` (N,) a grasp looks only at points of its own segment (``grasps.segment_ids``);
+    a grasp with segment -1, or without segments, looks at all points. Scores, contacts, rotations and
+    order are unchanged.
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(grasps) == 0 or len(points) == 0:
+        return grasps
+    if segments is not None:
+        segments = np.asarray(segments).reshape(-1)
+        if len(segments) != len(points):
+            raise ValueError(f"segments: expected {len(points)} labels, got {len(segments)}")
+    X, widths = grasps.X.copy(), grasps.widths.copy()
+    trees: dict[int, tuple[cKDTree, np.ndarray]] = {}
+    # Every point the open hand's fingers can reach lies within this radius of the baseline's middle.
+    radius = float(np.hypot(gripper.MAX_OPENING / 2 + max_gap + 0.02, FINGER_Z[1] - FINGER_Z[0]))
+    for i in range(len(grasps)):
+        s = int(grasps.segment_ids[i]) if segments is not None else -1
+        if s not in trees:
+            member = np.ones(len(points), bool) if s < 0 else segments == s
+            P = points[member]
+            trees[s] = (cKDTree(P), P)
+        tree, P = trees[s]
+        if len(P) == 0:
+            continue
+        R, t = X[i, :3, :3], X[i, :3, 3]
+        middle = t + gripper.BASELINE_DEPTH * R[:, 2]
+        idx = tree.query_ball_point(middle, radius)
+        if not idx:
+            continue
+        p_G = (P[idx] - t) @ R
+        slab = (np.abs(p_G[:, 0]) <= FINGER_HALF_DEPTH) & (p_G[:, 2] >= FINGER_Z[0]) & (p_G[:, 2] <= FINGER_Z[1])
+        y = np.sort(p_G[slab, 1])
+        c_y = float((grasps.contacts[i] - t) @ R[:, 1])
+        lo, hi = _cluster(y, c_y, max_gap)
+        extent = hi - lo
+        if extent <= widths[i] or extent > gripper.MAX_GRASP_WIDTH:
+            continue
+        X[i, :3, 3] = t + (lo + hi) / 2 * R[:, 1]
+        widths[i] = extent
+    return GraspSet(X, widths, grasps.scores, grasps.contacts, grasps.segment_ids, grasps.frame)
+
+
+def _cluster(y: np.ndarray, start: float, max_gap: float) -> tuple[float, float]:
+    """The interval of sorted values ``y`` connected to ``start`` by steps below ``max_gap`` (``start``
+    itself included)."""
+    lo = hi = start
+    if len(y) == 0:
+        return lo, hi
+    k = int(np.searchsorted(y, start))
+    for v in y[k:]:  # upwards from start
+        if v - hi > max_gap:
+            break
+        hi = max(hi, v)
+    for v in y[:k][::-1]:  # downwards
+        if lo - v > max_gap:
+            break
+        lo = min(lo, v)
+    return lo, hi
