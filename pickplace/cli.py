@@ -3,6 +3,7 @@
   pickplace run SCENARIO.yaml [--duration S] [--meshcat] [--record FILE.html]
   pickplace experiment EXPERIMENT.yaml --generator contact_graspnet|antipodal [--workers N]
                        [--executor local|ray] [--record DIR] [--out DIR]
+  pickplace replay EXPERIMENT.yaml --reference results/contact_graspnet --generator antipodal --out DIR
 """
 from __future__ import annotations
 
@@ -84,6 +85,22 @@ def _experiment(args: argparse.Namespace) -> int:
     return 0
 
 
+def _replay(args: argparse.Namespace) -> int:
+    from pickplace.replay import replay
+
+    if args.workers < 1:
+        raise SystemExit(f"--workers must be >= 1, got {args.workers}")
+    rows = replay(args.experiment, args.reference, args.generator, args.out, workers=args.workers,
+                  executor=args.executor)
+    s = json.loads((args.out / "summary.json").read_text())
+    print(f"{args.generator} replayed on the {s['attempts']} first attempts of {args.reference}: "
+          f"{s['replayed_success']} succeed (recorded {s['recorded_success']}); both {s['both']}, "
+          f"only recorded {s['only_recorded']}, only replayed {s['only_replayed']}; "
+          f"failures: {', '.join(f'{k} {v}' for k, v in s['replayed_causes'].items()) or 'none'}")
+    print(f"rows: {args.out / 'replay.jsonl'} ({len(rows)})")
+    return 0
+
+
 def _add_wall_time(path: Path, seconds: float, new_attempts: int, workers: int) -> None:
     """Accumulate in `path` the wall time (s) of the invocations that ran attempts (a resumed run adds its
     share; one that only found finished attempts adds nothing)."""
@@ -119,6 +136,16 @@ def main(argv: list[str] | None = None) -> int:
     exp.add_argument("--record", type=Path, default=None, metavar="DIR", help="Meshcat HTML playback per scene")
     exp.add_argument("--out", type=Path, default=Path("results"), help="results folder (resumes what is there)")
     exp.set_defaults(func=_experiment)
+    rep = sub.add_parser("replay", help="each target's first attempt of a recorded experiment, replayed from the "
+                                        "scene it saw (paired comparison of generators or settings)")
+    rep.add_argument("experiment", type=Path, help="the experiment YAML file the reference ran")
+    rep.add_argument("--reference", type=Path, required=True,
+                     help="a generator's results folder holding attempts.jsonl (e.g. results/contact_graspnet)")
+    rep.add_argument("--generator", choices=["contact_graspnet", "antipodal"], required=True)
+    rep.add_argument("--workers", type=int, default=1, help="scenes replayed in parallel")
+    rep.add_argument("--executor", choices=["local", "serial", "ray"], default="local")
+    rep.add_argument("--out", type=Path, required=True, help="output folder (resumes what is there)")
+    rep.set_defaults(func=_replay)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")

@@ -145,3 +145,18 @@ def test_attempts_record_the_code_version(smoke_run, tmp_path):
     assert "more than one code version" in report and "abc1234" in report
     single = write_report(tmp_path, {"antipodal": summary["antipodal"]}, {"antipodal": rows}).read_text()
     assert f"Code commit `{version or 'unrecorded'}` for every attempt" in single
+
+
+def test_replay_of_the_recorded_run_reproduces_it(smoke_run, repo, tmp_path):
+    """The same generator and code replayed on the recorded first attempts: the same outcome on each."""
+    from pickplace.replay import replay
+
+    out, rows = smoke_run
+    experiment = repo / "scenarios" / "experiment_smoke.yaml"
+    replayed = replay(experiment, out, "antipodal", tmp_path / "replay", executor="serial")
+    firsts = [r for r in rows if r["attempt"] == 1]
+    assert [(r["target"], r["cause"]) for r in replayed] == [(r["target"], r["cause"]) for r in firsts]
+    assert all(r["recorded"] == r["cause"] for r in replayed)
+    summary = json.loads((tmp_path / "replay" / "summary.json").read_text())
+    assert summary["same_cause"] == len(firsts) and summary["only_recorded"] == summary["only_replayed"] == 0
+    assert replay(experiment, out, "antipodal", tmp_path / "replay", executor="serial") == replayed  # resumes
