@@ -6,9 +6,12 @@ on average than household ones) puts that second finger inside the object, where
 fixes it because the hand's centre sits too close to c. The observed points the fingers would sweep over
 tell the width directly: those in the fingers' slab of G (|x| <= FINGER_HALF_DEPTH, z from the finger
 bodies to the pad tips), connected to the contact along y (gaps < ``max_gap``), must lie between the
-pads. :func:`refine_widths` widens each grasp to that extent and moves G along its y axis so the extent
-is centred; a grasp whose extent exceeds MAX_GRASP_WIDTH, or already fits, keeps its pose and width.
-Only translation along G's y changes: the approach, the depth and the contact stay the network's.
+pads. :func:`refine_widths` widens a grasp to that extent and moves G along its y axis so the extent is
+centred, but only where nothing else helps: a grasp whose extent fits its width, fits between the pads
+of the fully open hand (the filter's and the evaluation's open-wide retry takes those), or exceeds
+MAX_GRASP_WIDTH keeps its pose and width. (Widening every grasp to its extent made wide openings of
+good rim and pinch grasps and lost picks.) Only translation along G's y changes: the approach, the
+depth and the contact stay the network's.
 """
 
 from __future__ import annotations
@@ -66,7 +69,8 @@ def refine_widths(grasps: GraspSet, points: np.ndarray, segments: np.ndarray | N
         c_y = float((grasps.contacts[i] - t) @ R[:, 1])
         lo, hi = _cluster(y, c_y, max_gap)
         extent = hi - lo
-        if extent <= widths[i] or extent > gripper.MAX_GRASP_WIDTH:
+        half = gripper.MAX_OPENING / 2
+        if extent <= widths[i] or extent > gripper.MAX_GRASP_WIDTH or (-half < lo and hi < half):
             continue
         X[i, :3, 3] = t + (lo + hi) / 2 * R[:, 1]
         widths[i] = extent

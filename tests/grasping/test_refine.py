@@ -50,41 +50,48 @@ def test_too_narrow_grasp_is_widened_to_the_block_and_centred():
     assert out.scores[0] == pytest.approx(0.9)
 
 
-def test_grasps_that_fit_or_cannot_fit_keep_their_prediction():
+def test_grasps_that_fit_open_or_cannot_fit_keep_their_prediction():
     block = _block((-0.03, 0.03))
     X_fit, c_fit = _top_grasp(-0.03, 0.07)  # wider than the block already
-    wide = _block((-0.045, 0.045))  # 9 cm: more than the hand opens
-    X_big, c_big = _top_grasp(-0.045, 0.04)
     out = refine_widths(_set([X_fit], [c_fit], [0.07]), block)
     np.testing.assert_allclose(out.X[0], X_fit)
     assert out.widths[0] == pytest.approx(0.07)
+    wide = _block((-0.045, 0.045))  # 9 cm: more than the hand opens
+    X_big, c_big = _top_grasp(-0.045, 0.04)
     out = refine_widths(_set([X_big], [c_big], [0.04]), wide)
     np.testing.assert_allclose(out.X[0], X_big)
     assert out.widths[0] == pytest.approx(0.04)
+    # 3 cm block, 1.6 cm predicted: too narrow, but the fully open hand (+-4 cm about the predicted
+    # centre) clears it, which an executor's open-wide retry finds: the prediction stays.
+    small = _block((-0.03, 0.0))
+    X_open, c_open = _top_grasp(-0.03, 0.016)
+    out = refine_widths(_set([X_open], [c_open], [0.016]), small)
+    np.testing.assert_allclose(out.X[0], X_open)
+    assert out.widths[0] == pytest.approx(0.016)
 
 
 def test_a_neighbour_beyond_the_gap_and_other_segments_are_ignored():
-    block = _block((-0.03, 0.0))  # 3 cm
-    neighbour = _block((0.015, 0.03))  # 1.5 cm further along y
-    points = np.concatenate([block, neighbour])
-    X, c = _top_grasp(-0.03, 0.016)
-    out = refine_widths(_set([X], [c], [0.016]), points)  # no segments: the gap separates them
-    assert out.widths[0] == pytest.approx(0.03, abs=1e-6)
-    touching = _block((0.004, 0.03))  # 4 mm away: the same cluster without segments...
-    points = np.concatenate([block, touching])
-    out = refine_widths(_set([X], [c], [0.016]), points)
+    block = _block((-0.03, 0.03))
+    X, c = _top_grasp(-0.03, 0.036)
+    neighbour = _block((0.045, 0.06))  # 1.5 cm further along y
+    out = refine_widths(_set([X], [c], [0.036]), np.concatenate([block, neighbour]))  # the gap separates them
     assert out.widths[0] == pytest.approx(0.06, abs=1e-6)
+    touching = _block((0.034, 0.05))  # 4 mm away: one 8 cm cluster without segments, too wide to fix...
+    points = np.concatenate([block, touching])
+    out = refine_widths(_set([X], [c], [0.036]), points)
+    assert out.widths[0] == pytest.approx(0.036)
     segments = np.concatenate([np.zeros(len(block), int), np.ones(len(touching), int)])
-    out = refine_widths(_set([X], [c], [0.016], segments=[0]), points, segments)  # ...but not with them
-    assert out.widths[0] == pytest.approx(0.03, abs=1e-6)
+    out = refine_widths(_set([X], [c], [0.036], segments=[0]), points, segments)  # ...but not with segments
+    assert out.widths[0] == pytest.approx(0.06, abs=1e-6)
+    assert _middle_y(out.X[0]) == pytest.approx(0.0, abs=1e-6)
 
 
 def test_points_outside_the_fingers_slab_do_not_count():
-    block = _block((-0.03, 0.0))
-    far_in_x = _block((0.0, 0.03)) + [0.05, 0, 0]  # beside the fingers, not between them
-    X, c = _top_grasp(-0.03, 0.016)
-    out = refine_widths(_set([X], [c], [0.016]), np.concatenate([block, far_in_x]))
-    assert out.widths[0] == pytest.approx(0.03, abs=1e-6)
+    block = _block((-0.03, 0.03))
+    beside = _block((0.03, 0.06)) + [0.05, 0, 0]  # beside the fingers, not between them
+    X, c = _top_grasp(-0.03, 0.036)
+    out = refine_widths(_set([X], [c], [0.036]), np.concatenate([block, beside]))
+    assert out.widths[0] == pytest.approx(0.06, abs=1e-6)
 
 
 def test_bad_segments_and_empty_input():
