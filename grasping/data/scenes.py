@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 from scipy.spatial import ConvexHull
 
 from grasping import gripper
@@ -134,6 +135,8 @@ def _scene_grasps(ids: list[str], X_WO: np.ndarray, cache: str, rng: np.random.G
     queries = [MeshQuery.from_parts(_object_data(oid, cache)[0].parts, seed=0, spacing=0.005, max_points=2500,
                                     transform=X) for oid, X in zip(ids, X_WO, strict=True)]
     centres = np.array([q.surface_points.mean(0) for q in queries])
+    # Typical distance between neighbouring surface samples of each object [m] (median nearest neighbour).
+    spacing = [float(np.median(cKDTree(q.surface_points).query(q.surface_points, k=2)[0][:, 1])) for q in queries]
     radii = np.array([np.linalg.norm(q.surface_points - c, axis=1).max() for q, c in zip(queries, centres,
                                                                                         strict=True)])
     out = {k: [] for k in ("X", "w", "o", "c", "i")}
@@ -152,7 +155,9 @@ def _scene_grasps(ids: list[str], X_WO: np.ndarray, cache: str, rng: np.random.G
             pts = np.vstack([queries[j].surface_points for j in near])
             pts = pts[np.linalg.norm(pts - centres[i], axis=1) < radii[i] + reach]
             idx = np.flatnonzero(keep)
-            keep[idx] = ~hand_collision(pts, X_WG[idx], ann.openings[idx])
+            # The hand grown by half the samples' spacing: a box edge cutting an object between two samples
+            # still counts.
+            keep[idx] = ~hand_collision(pts, X_WG[idx], ann.openings[idx], margin=max(spacing[j] for j in near) / 2)
         contacts = ann.contacts.astype(np.float64) @ X[:3, :3].T + X[:3, 3]
         out["X"].append(X_WG[keep])
         out["w"].append(ann.widths[keep])
