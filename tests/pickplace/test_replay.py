@@ -49,3 +49,14 @@ def test_replay_errors_name_the_file(tmp_path, repo):
     (tmp_path / "attempts.jsonl").write_text(json.dumps(_row("smoke", "sugar_box", 1, "success", {}, seed=3)) + "\n")
     with pytest.raises(ValueError, match="smoke/sugar_box was not recorded with the seeds of"):
         replay(experiment, tmp_path, "antipodal", tmp_path / "out")
+
+
+def test_cli_reports_a_missing_reference(tmp_path, repo, capsys):
+    from pickplace.cli import main
+
+    code = main(["replay", str(repo / "scenarios" / "experiment_smoke.yaml"), "--reference", str(tmp_path),
+                 "--generator", "antipodal", "--out", str(tmp_path / "out")])
+    assert code == 2
+    assert f"{tmp_path / 'attempts.jsonl'}: no recorded attempts to replay" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["replay", str(repo / "scenarios" / "experiment_smoke.yaml"), "--generator", "antipodal"])
