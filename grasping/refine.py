@@ -49,6 +49,7 @@ def refine_widths(grasps: GraspSet, points: np.ndarray, segments: np.ndarray | N
     trees: dict[int, tuple[cKDTree, np.ndarray]] = {}
     # Every point the open hand's fingers can reach lies within this radius of the baseline's middle.
     radius = float(np.hypot(gripper.MAX_OPENING / 2 + max_gap + 0.02, FINGER_Z[1] - FINGER_Z[0]))
+    half = gripper.MAX_OPENING / 2  # the fully open hand's pads, about its centre
     for i in range(len(grasps)):
         s = int(grasps.segment_ids[i]) if segments is not None else -1
         if s not in trees:
@@ -69,7 +70,6 @@ def refine_widths(grasps: GraspSet, points: np.ndarray, segments: np.ndarray | N
         c_y = float((grasps.contacts[i] - t) @ R[:, 1])
         lo, hi = _cluster(y, c_y, max_gap)
         extent = hi - lo
-        half = gripper.MAX_OPENING / 2
         if extent <= widths[i] or extent > gripper.MAX_GRASP_WIDTH or (-half < lo and hi < half):
             continue
         X[i, :3, 3] = t + (lo + hi) / 2 * R[:, 1]

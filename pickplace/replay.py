@@ -88,10 +88,12 @@ def replay(experiment_path: Path, reference_dir: Path, generator: str, out_dir: 
     if unknown:
         raise ValueError(f"{reference}: scenes {unknown} are not in {experiment_path}")
     states = first_attempt_states(rows)
+    index = {p.stem: i + 1 for i, p in enumerate(scenes)}
+    targets = {name: load_scenario(by_name[name]).targets for name in {s["scene"] for s in states}}
     for s in states:  # the seed the experiment would give (checks that the reference ran this protocol)
-        index = [p.stem for p in scenes].index(s["scene"]) + 1
-        targets = load_scenario(by_name[s["scene"]]).targets
-        if s["target"] not in targets or attempt_seed(config.seed, index, targets.index(s["target"]), 1) != s["seed"]:
+        order = targets[s["scene"]]
+        if s["target"] not in order or \
+                attempt_seed(config.seed, index[s["scene"]], order.index(s["target"]), 1) != s["seed"]:
             raise ValueError(f"{reference}: {s['scene']}/{s['target']} was not recorded with the seeds of "
                              f"{experiment_path} (seed {s['seed']})")
     out_dir = Path(out_dir)

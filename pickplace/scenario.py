@@ -145,8 +145,8 @@ class GraspGeneratorConfig:
     forward_passes: int = 8
     # [m] min and max edge of the local-region cube about the target (the paper: 0.3, 0.6).
     region_edge: list[float] = field(default_factory=lambda: [0.3, 0.6])
-    # Widen and re-centre each Contact-GraspNet grasp to the target's observed points between its fingers
-    # (grasping.refine): the network's widths run small on household objects.
+    # Widen and re-centre a Contact-GraspNet grasp whose target's observed points would stay inside a
+    # finger even fully open (grasping.refine): the network's widths run small on household objects.
     refine_widths: bool = True
 
 

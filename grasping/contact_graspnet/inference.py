@@ -5,9 +5,10 @@ Pipeline (paper, Sec. IV-A): drop non-finite points, optionally crop a local reg
 network's point count, centre at the mean, run the network in eval mode, rebuild 6-DoF grasps, then select:
 contacts with score > 0.23 (0.19 for a segment with fewer than ``min_grasps``), farthest-point-sampled
 down to at most 150 per segment (or per scene). With segments, a grasp belongs to the segment of its
-contact point, and grasps on no segment (id < 0) are dropped. Last, unless ``refine_widths`` is off,
-each grasp is widened and re-centred along its closing axis to the observed points between its fingers
-(:func:`grasping.refine.refine_widths`; not in the paper).
+contact point, and grasps on no segment (id < 0) are dropped. Last, unless ``refine_widths`` is off, a
+grasp whose object's observed points would stay inside a finger even with the hand fully open is
+widened and re-centred along its closing axis to them (:func:`grasping.refine.refine_widths`; not in
+the paper).
 """
 
 from __future__ import annotations
@@ -39,8 +40,8 @@ class ContactGraspNetGenerator:
     so that more contact candidates land on each object (most useful on a whole scene, where a small
     object receives few of the network's contact candidates).
 
-    ``refine_widths``: correct each selected grasp's width and centre on the cloud of its segment
-    (:mod:`grasping.refine`); off gives the network's own widths.
+    ``refine_widths``: correct the width and centre of selected grasps that the cloud of their segment
+    contradicts (:mod:`grasping.refine`); off gives the network's own widths.
     """
 
     def __init__(self, model: ContactGraspNet, device: str | torch.device = "cpu", score_threshold: float = 0.23,

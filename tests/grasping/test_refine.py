@@ -102,4 +102,3 @@ def test_bad_segments_and_empty_input():
     assert refine_widths(g, np.zeros((0, 3))) is g
     empty = GraspSet.empty("W")
     assert refine_widths(empty, np.zeros((10, 3))) is empty
-
