@@ -124,14 +124,15 @@ def _labels_at(geo: SceneGeometry, X_WG: np.ndarray, openings: np.ndarray, mu: f
 
 
 def load_generators(checkpoint: str | None, device: str = "cpu", baseline: bool = True, forward_passes: int = 1,
-                    refine_widths: bool = True) -> dict:
+                    refine_widths: bool = True, cloud_check: bool = True) -> dict:
     gens = {}
     if checkpoint:
         from grasping.contact_graspnet.inference import ContactGraspNetGenerator
 
         gens["contact_graspnet"] = ContactGraspNetGenerator.from_checkpoint(checkpoint, device=device,
                                                                             forward_passes=forward_passes,
-                                                                            refine_widths=refine_widths)
+                                                                            refine_widths=refine_widths,
+                                                                            cloud_check=cloud_check)
     if baseline:
         from grasping.antipodal import AntipodalGenerator
 
@@ -304,6 +305,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--forward-passes", type=int, default=1, help="Contact-GraspNet resamplings pooled per view")
     p.add_argument("--no-refine-widths", action="store_true",
                    help="the network's own widths (default: widened and re-centred on the cloud, grasping.refine)")
+    p.add_argument("--no-cloud-check", action="store_true",
+                   help="select among all of the network's predictions (default: drop those the observed cloud "
+                        "rules out, grasping.verify)")
     p.add_argument("--cache", default=str(S.DEFAULT_CACHE), help="annotation cache (imported meshes live there)")
     p.add_argument("--threads", type=int, default=0)
     a = p.parse_args(argv)
@@ -316,7 +320,8 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit("refusing to evaluate on a training-split dataset")
     if a.forward_passes < 1:
         raise SystemExit(f"--forward-passes must be >= 1, got {a.forward_passes}")
-    gens = load_generators(a.checkpoint, a.device, not a.no_baseline, a.forward_passes, not a.no_refine_widths)
+    gens = load_generators(a.checkpoint, a.device, not a.no_baseline, a.forward_passes, not a.no_refine_widths,
+                           not a.no_cloud_check)
     if not gens:
         raise SystemExit("nothing to evaluate: give --checkpoint and/or keep the baseline")
     if a.opening_margin < 0:
@@ -330,6 +335,7 @@ def main(argv: list[str] | None = None) -> int:
                                                   "split": meta.get("split"), "opening_margin": a.opening_margin,
                                                   "forward_passes": a.forward_passes,
                                                   "refine_widths": not a.no_refine_widths,
+                                                  "cloud_check": not a.no_cloud_check,
                                                   "open_wide_retry": not a.no_open_wide_retry,
                                                   "generators": summary}, indent=1))
     (out / "records.json").write_text(json.dumps(records))

@@ -8,7 +8,9 @@ overrides), the datasets, the optimiser, the loss weights and the logging interv
 :func:`grasping.contact_graspnet.checkpoint.save_checkpoint`; metadata: step, train config, losses),
 ``checkpoint_<step>.pt`` every ``keep_every`` steps, ``train_state.pt`` (optimiser, RNG states, step),
 ``log.csv`` / ``log.jsonl`` (every loss term), ``config.json``. A run resumes from ``train_state.pt`` when
-it exists (``--restart`` ignores it). CPU by default; CUDA when available (``device: auto``).
+it exists (``--restart`` ignores it); a new run starts from random weights, or from those of the checkpoint
+``init`` (``--init``: fine-tuning, e.g. the shipped network on your own objects). CPU by default; CUDA
+when available (``device: auto``).
 """
 
 from __future__ import annotations
@@ -65,6 +67,7 @@ DEFAULTS: dict[str, Any] = {
     "device": "auto",
     "threads": 0,                # 0: leave torch's default
     "model": {"preset": "cpu_small"},
+    "init": None,                # checkpoint to start from (fine-tuning); same network config, loaded strictly
     "data": {"train": ".cache/grasping/datasets/train", "val": None, "val_views": 16, "max_open_files": 64},
     "optim": {"batch_size": 1, "iterations": 10000, "lr": 1e-3, "lr_final": 1e-4, "decay_start": 0.1,
               "weight_decay": 0.0, "grad_clip": 10.0},
@@ -280,6 +283,9 @@ def train(cfg: dict, restart: bool = False, progress: bool = True, max_steps: in
         torch.set_rng_state(state["torch_rng"])
         step = int(state["step"])
         print(f"resuming {out} at step {step}", file=sys.stderr)
+    elif cfg["init"]:
+        model.load_state_dict(initial_weights(cfg["init"], net_cfg, device))
+        print(f"starting {out} from the weights of {cfg['init']}", file=sys.stderr)
     (out / "config.json").write_text(json.dumps({**cfg, "model_config": net_cfg.to_dict()}, indent=1))
     model.train()
 
@@ -383,6 +389,21 @@ def _checkpoint(model, optimiser, rng, step, cfg, terms, out: Path) -> None:
                         "torch_rng": torch.get_rng_state()}, out / "train_state.pt")
 
 
+def initial_weights(path: str | Path, net_cfg: ContactGraspNetConfig, device: torch.device) -> dict:
+    """The state dict of checkpoint ``path`` (config ``init``), which must hold the network ``net_cfg``."""
+    path = Path(path)
+    if not path.is_absolute() and not path.exists():
+        path = REPO / path
+    if not path.is_file():
+        raise FileNotFoundError(f"config key init: no checkpoint at {path}")
+    loaded = load_checkpoint(ContactGraspNet, path, map_location=device)
+    if loaded.config != net_cfg:
+        diff = sorted(k for k, v in net_cfg.to_dict().items() if loaded.config.to_dict().get(k) != v)
+        raise ValueError(f"config key init: {path} holds a different network than the config's model "
+                         f"(fields {diff} differ)")
+    return loaded.state_dict()
+
+
 def loaded_step(path: Path) -> int:
     from grasping.contact_graspnet.checkpoint import read_checkpoint
 
@@ -401,6 +422,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--val-data", help="validation dataset folder (overrides data.val; 'none' disables)")
     p.add_argument("--threads", type=int, help="torch threads (overrides the config)")
     p.add_argument("--restart", action="store_true", help="ignore an existing train_state.pt")
+    p.add_argument("--init", help="start from this checkpoint's weights, e.g. to fine-tune the shipped network "
+                                  "on your objects (overrides the config's init)")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
     over: dict[str, Any] = {}
@@ -417,6 +440,8 @@ def main(argv: list[str] | None = None) -> int:
         cfg["data"]["train"] = a.train_data
     if a.val_data:
         cfg["data"]["val"] = None if a.val_data == "none" else a.val_data
+    if a.init:
+        cfg["init"] = a.init
     summary = train(cfg, restart=a.restart, progress=not a.no_progress, max_steps=a.max_steps)
     print(json.dumps(summary, default=float))
     return 0

@@ -68,6 +68,17 @@ class GraspSet:
         """A set with no grasps in ``frame``."""
         return cls(np.zeros((0, 4, 4)), np.zeros(0), np.zeros(0), np.zeros((0, 3)), np.zeros(0, np.int64), frame)
 
+    @classmethod
+    def concatenate(cls, sets: list[GraspSet]) -> GraspSet:
+        """One set of all grasps of ``sets`` (at least one, all in the same frame), in that order."""
+        if not sets:
+            raise ValueError("concatenate needs at least one GraspSet")
+        frames = {g.frame for g in sets}
+        if len(frames) != 1:
+            raise ValueError(f"cannot concatenate grasp sets in different frames: {sorted(frames)}")
+        return cls(*(np.concatenate([getattr(g, k) for g in sets]) for k in
+                     ("X", "widths", "scores", "contacts", "segment_ids")), sets[0].frame)
+
     def transformed(self, X_AF: np.ndarray, new_frame: str) -> GraspSet:
         """Re-express the set in frame A, given X_AF (the pose of this set's frame F in A)."""
         X_AF = np.asarray(X_AF, dtype=np.float64)

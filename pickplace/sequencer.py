@@ -112,7 +112,8 @@ def make_grasp_generator(config: GraspGeneratorConfig, kind: str | None = None):
                                                            max_grasps=config.max_grasps,
                                                            forward_passes=config.forward_passes,
                                                            region_edge=tuple(config.region_edge),
-                                                           refine_widths=config.refine_widths)
+                                                           refine_widths=config.refine_widths,
+                                                           cloud_check=config.cloud_check)
         return functools.partial(network.predict, local_regions=config.local_regions)
     raise ValueError(f"grasp generator: expected contact_graspnet or antipodal, got {kind!r}")
 

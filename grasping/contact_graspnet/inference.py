@@ -2,13 +2,16 @@
 
 Pipeline (paper, Sec. IV-A): drop non-finite points, optionally crop a local region around each segment
 (a cube of edge clip(2 x largest extent, 0.3, 0.6) m about its centroid), resample (seeded) to the
-network's point count, centre at the mean, run the network in eval mode, rebuild 6-DoF grasps, then select:
-contacts with score > 0.23 (0.19 for a segment with fewer than ``min_grasps``), farthest-point-sampled
-down to at most 150 per segment (or per scene). With segments, a grasp belongs to the segment of its
-contact point, and grasps on no segment (id < 0) are dropped. Last, unless ``refine_widths`` is off, a
-grasp whose object's observed points would stay inside a finger even with the hand fully open is
-widened and re-centred along its closing axis to them (:func:`grasping.refine.refine_widths`; not in
-the paper).
+network's point count, centre at the mean, run the network in eval mode, rebuild 6-DoF grasps. With
+segments, a grasp belongs to the segment of its contact point, and grasps on no segment (id < 0) are
+dropped. Then the paper's selection: contacts with score > 0.23 (0.19 for a segment with fewer than
+``min_grasps``), farthest-point-sampled down to at most 150 per segment (or per scene). Two steps not in
+the paper follow, both on by default: ``refine_widths`` widens and re-centres along its closing axis a
+grasp whose object's observed points would stay inside a finger even with the hand fully open
+(:func:`grasping.refine.refine_widths`), and ``cloud_check`` ranks down the grasps that the observed cloud
+rules out (:func:`grasping.verify.check_grasps`: hand boxes not clear of it at the commanded opening nor
+fully open; the contact's observed surface outside the friction cone): each failed check multiplies the
+score by ``CHECK_PENALTY``, so they stay available after the grasps that pass.
 """
 
 from __future__ import annotations
@@ -24,6 +27,11 @@ from grasping.contact_graspnet import representation as rep
 from grasping.contact_graspnet.model import ContactGraspNet
 from grasping.refine import refine_widths
 from grasping.types import GraspSet
+from grasping.verify import check_grasps
+
+
+CHECK_PENALTY = 0.3
+"""Factor on the score of a selected grasp per cloud check it fails (clear of the cloud, friction cone)."""
 
 
 class ContactGraspNetGenerator:
@@ -40,14 +48,19 @@ class ContactGraspNetGenerator:
     so that more contact candidates land on each object (most useful on a whole scene, where a small
     object receives few of the network's contact candidates).
 
-    ``refine_widths``: correct the width and centre of selected grasps that the cloud of their segment
-    contradicts (:mod:`grasping.refine`); off gives the network's own widths.
+    ``refine_widths``: correct the width and centre of grasps that the cloud of their segment contradicts
+    (:mod:`grasping.refine`); off gives the network's own widths.
+
+    ``cloud_check``: rank down grasps whose hand would collide with the observed cloud or whose contact's
+    observed normal lies outside the friction cone (:func:`grasping.verify.check_grasps`); off keeps the
+    network's scores.
     """
 
     def __init__(self, model: ContactGraspNet, device: str | torch.device = "cpu", score_threshold: float = 0.23,
                  fallback_threshold: float = 0.19, max_grasps: int = 150, min_grasps: int = 5,
                  min_points: int = 50, precision: str = "auto", forward_passes: int = 1,
-                 region_edge: tuple[float, float] = (0.3, 0.6), refine_widths: bool = True):
+                 region_edge: tuple[float, float] = (0.3, 0.6), refine_widths: bool = True,
+                 cloud_check: bool = True):
         if not 0.0 <= fallback_threshold <= score_threshold <= 1.0:
             raise ValueError("need 0 <= fallback_threshold <= score_threshold <= 1, got "
                              f"{fallback_threshold} and {score_threshold}")
@@ -72,6 +85,7 @@ class ContactGraspNetGenerator:
         self.forward_passes = forward_passes
         self.region_edge = (float(region_edge[0]), float(region_edge[1]))
         self.refine_widths = bool(refine_widths)
+        self.cloud_check = bool(cloud_check)
 
     @classmethod
     def from_checkpoint(cls, path: str | Path | None = None, device: str | torch.device = "cpu",
@@ -92,30 +106,34 @@ class ContactGraspNetGenerator:
             raise ValueError("local_regions=True needs per-point segments")
         if len(points) < self.min_points:
             return GraspSet.empty(frame)
-        parts = []
         if segs is None:
             grasps, idx = self.run_network(points, seed)
-            parts.append(self.select(grasps, np.full(len(idx), -1), None, frame))
+            raw = [self.candidates(grasps, np.full(len(idx), -1), False, frame)]
         elif not local_regions:
             grasps, idx = self.run_network(points, seed)
-            on = segs[idx]
-            parts += [self.select(grasps, on, s, frame) for s in np.unique(segs[segs >= 0])]
+            raw = [self.candidates(grasps, segs[idx], True, frame)]
         else:
+            raw = []
             for s in np.unique(segs[segs >= 0]):
                 region = np.flatnonzero(local_region_mask(points, points[segs == s], self.region_edge))
                 if len(region) < self.min_points:
                     continue
                 grasps, idx = self.run_network(points[region], seed + int(s))
-                parts.append(self.select(grasps, segs[region][idx], s, frame))
-        parts = [p for p in parts if len(p)]
-        if not parts:
+                on = segs[region][idx]
+                raw.append(self.candidates(grasps, np.where(on == s, s, -1), True, frame))
+        raw = [r for r in raw if len(r)]
+        if not raw:
             return GraspSet.empty(frame)
-        grasps = GraspSet(np.concatenate([p.X for p in parts]), np.concatenate([p.widths for p in parts]),
-                          np.concatenate([p.scores for p in parts]), np.concatenate([p.contacts for p in parts]),
-                          np.concatenate([p.segment_ids for p in parts]), frame).sorted_by_score()
+        cand = GraspSet.concatenate(raw)
+        grasps = GraspSet.concatenate([self.select(cand, s) for s in np.unique(cand.segment_ids)])
         if self.refine_widths:
             grasps = refine_widths(grasps, points, segs)
-        return grasps
+        if self.cloud_check and len(grasps):
+            checks = check_grasps(grasps, points)
+            failed = (~checks.clear).astype(int) + (~checks.friction).astype(int)
+            grasps = GraspSet(grasps.X, grasps.widths, grasps.scores * CHECK_PENALTY ** failed, grasps.contacts,
+                              grasps.segment_ids, grasps.frame)
+        return grasps.sorted_by_score()
 
     def run_network(self, points: np.ndarray, seed: int) -> tuple[GraspSet, np.ndarray]:
         """All raw predictions (M per forward pass) for finite ``points`` (N, 3), and each contact's index into
@@ -146,11 +164,20 @@ class ContactGraspNetGenerator:
                           "C")
         return grasps, idx
 
-    def select(self, grasps: GraspSet, on_segment: np.ndarray, segment: int | None, frame: str) -> GraspSet:
-        """The paper's selection among raw predictions: those on ``segment`` (all if None) with score above
-        the threshold (the fallback one if fewer than min_grasps), farthest-point-sampled to max_grasps
-        starting from the best; labelled with ``segment`` (-1 for None) in ``frame``."""
-        member = np.ones(len(grasps), bool) if segment is None else on_segment == segment
+    def candidates(self, grasps: GraspSet, on_segment: np.ndarray, segmented: bool, frame: str) -> GraspSet:
+        """Raw predictions that selection may keep, labelled with ``on_segment`` (the segment of each contact),
+        in ``frame``: score above the fallback threshold and, if ``segmented``, contact on a segment (>= 0)."""
+        keep = grasps.scores > self.fallback_threshold
+        if segmented:
+            keep &= on_segment >= 0
+        chosen = grasps.select(keep)
+        return GraspSet(chosen.X, chosen.widths, chosen.scores, chosen.contacts, on_segment[keep], frame)
+
+    def select(self, grasps: GraspSet, segment: int) -> GraspSet:
+        """The paper's selection among the candidates of ``segment`` (-1: no segments): score above the
+        threshold (the fallback one if fewer than min_grasps), farthest-point-sampled to max_grasps
+        starting from the best."""
+        member = grasps.segment_ids == segment
         keep = member & (grasps.scores > self.score_threshold)
         if keep.sum() < self.min_grasps:
             keep = member & (grasps.scores > self.fallback_threshold)
@@ -159,9 +186,7 @@ class ContactGraspNetGenerator:
         if len(idx) > self.max_grasps:
             contacts = torch.from_numpy(grasps.contacts[idx])[None]
             idx = idx[ops.fps_torch(contacts, self.max_grasps)[0].numpy()]
-        chosen = grasps.select(idx)
-        ids = np.full(len(idx), -1 if segment is None else int(segment))
-        return GraspSet(chosen.X, chosen.widths, chosen.scores, chosen.contacts, ids, frame)
+        return grasps.select(idx)
 
 
 def _has_amx() -> bool:

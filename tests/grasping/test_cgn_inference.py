@@ -5,8 +5,9 @@ import pytest
 import torch
 
 from grasping.contact_graspnet import checkpoint
-from grasping.contact_graspnet.inference import ContactGraspNetGenerator, local_region_mask
+from grasping.contact_graspnet.inference import CHECK_PENALTY, ContactGraspNetGenerator, local_region_mask
 from grasping.contact_graspnet.model import ContactGraspNet
+from grasping.verify import check_grasps
 
 
 @pytest.fixture
@@ -16,6 +17,11 @@ def net(small_config, randomise_batch_norm):
     return model
 
 
+def _gen(net, **kwargs):
+    """A generator whose selection acts on the raw predictions (a random network fails the cloud checks)."""
+    return ContactGraspNetGenerator(net, cloud_check=False, **kwargs)
+
+
 def _constant_scores(model, p):
     with torch.no_grad():
         model.score_head.out.weight.zero_()
@@ -23,7 +29,7 @@ def _constant_scores(model, p):
 
 
 def test_predict_returns_sorted_grasps_on_input_points(net, scene_cloud):
-    gen = ContactGraspNetGenerator(net, score_threshold=0.0, fallback_threshold=0.0)
+    gen = _gen(net, score_threshold=0.0, fallback_threshold=0.0)
     g = gen.predict(scene_cloud.points_C, seed=1)
     assert g.frame == "C" and 0 < len(g) <= 150
     assert np.all(np.diff(g.scores) <= 0) and np.all((g.scores >= 0) & (g.scores <= 1))
@@ -36,7 +42,7 @@ def test_predict_returns_sorted_grasps_on_input_points(net, scene_cloud):
 
 def test_train_mode_model_is_run_in_eval_mode_and_seeds_reproduce(net, scene_cloud):
     net.train()
-    gen = ContactGraspNetGenerator(net, score_threshold=0.0, fallback_threshold=0.0)
+    gen = _gen(net, score_threshold=0.0, fallback_threshold=0.0)
     a, b = gen.predict(scene_cloud.points_C, seed=3), gen.predict(scene_cloud.points_C, seed=3)
     np.testing.assert_array_equal(a.X, b.X)
     np.testing.assert_array_equal(a.scores, b.scores)
@@ -46,8 +52,8 @@ def test_train_mode_model_is_run_in_eval_mode_and_seeds_reproduce(net, scene_clo
 
 def test_forward_passes_pool_independent_resamplings(net, scene_cloud):
     """P passes run as one batch; pass 0 is the single-pass run (same seed), the others add contacts."""
-    one = ContactGraspNetGenerator(net, precision="float32")
-    three = ContactGraspNetGenerator(net, precision="float32", forward_passes=3)
+    one = _gen(net, precision="float32")
+    three = _gen(net, precision="float32", forward_passes=3)
     pts = scene_cloud.points_C
     g1, i1 = one.run_network(pts, seed=5)
     g3, i3 = three.run_network(pts, seed=5)
@@ -58,17 +64,17 @@ def test_forward_passes_pool_independent_resamplings(net, scene_cloud):
     np.testing.assert_allclose(g3.scores[:m], g1.scores, atol=1e-5)
     np.testing.assert_allclose(g3.contacts, pts[i3], atol=1e-6)  # every contact is its input point
     assert len(np.unique(i3)) > 1.5 * len(np.unique(i1))
-    sel = ContactGraspNetGenerator(net, score_threshold=0.0, fallback_threshold=0.0, max_grasps=10 ** 6,
+    sel = _gen(net, score_threshold=0.0, fallback_threshold=0.0, max_grasps=10 ** 6,
                                    forward_passes=3).predict(pts, seed=5)
     assert len(sel) == 3 * m
     with pytest.raises(ValueError, match="forward_passes"):
-        ContactGraspNetGenerator(net, forward_passes=0)
+        _gen(net, forward_passes=0)
     with pytest.raises(ValueError, match="region_edge"):
-        ContactGraspNetGenerator(net, region_edge=(0.6, 0.3))
+        _gen(net, region_edge=(0.6, 0.3))
 
 
 def test_translating_the_cloud_translates_the_grasps(net, scene_cloud):
-    gen = ContactGraspNetGenerator(net, score_threshold=0.0, fallback_threshold=0.0)
+    gen = _gen(net, score_threshold=0.0, fallback_threshold=0.0)
     shift = np.array([0.3, -0.2, 0.5])
     a = gen.predict(scene_cloud.points_C, seed=0)
     b = gen.predict(scene_cloud.points_C + shift, seed=0)
@@ -78,7 +84,7 @@ def test_translating_the_cloud_translates_the_grasps(net, scene_cloud):
 
 
 def test_thresholds_fallback_and_farthest_point_selection(net, scene_cloud):
-    gen = ContactGraspNetGenerator(net)
+    gen = _gen(net)
     _constant_scores(net, 0.9)
     g = gen.predict(scene_cloud.points_C)
     assert len(g) == 150
@@ -86,7 +92,7 @@ def test_thresholds_fallback_and_farthest_point_selection(net, scene_cloud):
     assert spacing.min() > 0.02       # spread over the scene, not clustered
     _constant_scores(net, 0.21)       # below 0.23: the 0.19 fallback applies
     assert len(gen.predict(scene_cloud.points_C)) == 150
-    assert len(ContactGraspNetGenerator(net, min_grasps=0).predict(scene_cloud.points_C)) == 0
+    assert len(_gen(net, min_grasps=0).predict(scene_cloud.points_C)) == 0
     _constant_scores(net, 0.18)
     assert len(gen.predict(scene_cloud.points_C)) == 0
 
@@ -95,7 +101,7 @@ def test_segments_assign_grasps_by_contact_point(net, scene_cloud):
     _constant_scores(net, 0.9)
     segs = scene_cloud.segments.copy()
     segs[segs == 0] = -1              # the table is no segment
-    g = ContactGraspNetGenerator(net).predict(scene_cloud.points_C, segments=segs)
+    g = _gen(net).predict(scene_cloud.points_C, segments=segs)
     assert len(g) > 0 and set(np.unique(g.segment_ids)) <= set(range(1, 6))
     nearest = np.linalg.norm(scene_cloud.points_C[None] - g.contacts[:, None], axis=-1).argmin(1)
     np.testing.assert_array_equal(segs[nearest], g.segment_ids)
@@ -108,8 +114,8 @@ def test_refinement_only_widens_and_moves_along_the_closing_axis(net, scene_clou
         net.width_head.out.bias.copy_(torch.arange(10) == 1)
     segs = scene_cloud.segments.copy()
     segs[segs == 0] = -1
-    raw = ContactGraspNetGenerator(net, refine_widths=False).predict(scene_cloud.points_C, segments=segs, seed=2)
-    wide = ContactGraspNetGenerator(net).predict(scene_cloud.points_C, segments=segs, seed=2)
+    raw = _gen(net, refine_widths=False).predict(scene_cloud.points_C, segments=segs, seed=2)
+    wide = _gen(net).predict(scene_cloud.points_C, segments=segs, seed=2)
     np.testing.assert_allclose(raw.contacts, wide.contacts)
     np.testing.assert_allclose(raw.X[:, :3, :3], wide.X[:, :3, :3])
     assert np.all(wide.widths >= raw.widths) and np.any(wide.widths > raw.widths + 0.005)
@@ -124,7 +130,7 @@ def test_local_regions_run_one_crop_per_segment(net, scene_cloud):
     _constant_scores(net, 0.9)
     segs = scene_cloud.segments.copy()
     segs[segs == 0] = -1
-    gen = ContactGraspNetGenerator(net)
+    gen = _gen(net)
     g = gen.predict(scene_cloud.points_C, segments=segs, local_regions=True)
     assert set(np.unique(g.segment_ids)) == {1, 2, 3, 4, 5}
     for s in range(1, 6):
@@ -149,7 +155,7 @@ def test_local_region_cube():
 
 
 def test_bad_input(net, scene_cloud):
-    gen = ContactGraspNetGenerator(net, score_threshold=0.0, fallback_threshold=0.0)
+    gen = _gen(net, score_threshold=0.0, fallback_threshold=0.0)
     with pytest.raises(ValueError, match=r"shape \(N, 3\)"):
         gen.predict(np.zeros((3, 100, 3)))
     with pytest.raises(ValueError, match=r"shape \(N, 3\)"):
@@ -171,10 +177,25 @@ def test_bad_input(net, scene_cloud):
     small = gen.predict(scene_cloud.points_C[:300])        # fewer points than the network takes
     assert len(small) > 0 and np.isfinite(small.X).all()
     with pytest.raises(ValueError, match="fallback_threshold"):
-        ContactGraspNetGenerator(net, score_threshold=0.1, fallback_threshold=0.2)
+        _gen(net, score_threshold=0.1, fallback_threshold=0.2)
 
 
 def test_generator_from_missing_default_checkpoint(tmp_path, monkeypatch):
     monkeypatch.setattr(checkpoint, "DEFAULT_CHECKPOINT", tmp_path / "contact_graspnet.pt")
     with pytest.raises(FileNotFoundError, match="no trained Contact-GraspNet checkpoint is shipped yet"):
         ContactGraspNetGenerator.from_checkpoint()
+
+
+def test_cloud_check_ranks_down_the_grasps_the_cloud_rules_out(scene_cloud):
+    net = ContactGraspNet.from_checkpoint()  # the shipped network: a random one fails every check
+    segs = scene_cloud.segments.copy()
+    segs[segs == 0] = -1
+    raw = _gen(net).predict(scene_cloud.points_C, segments=segs, seed=2)
+    checked = ContactGraspNetGenerator(net).predict(scene_cloud.points_C, segments=segs, seed=2)
+    r = check_grasps(raw, scene_cloud.points_C)
+    assert 0 < r.passed.sum() < len(raw) and (~r.clear).any() and (~r.friction).any()
+    expected = raw.scores * CHECK_PENALTY ** ((~r.clear).astype(int) + (~r.friction).astype(int))
+    order = np.argsort(-expected, kind="stable")
+    np.testing.assert_allclose(checked.scores, expected[order])
+    np.testing.assert_allclose(checked.X, raw.X[order])
+    np.testing.assert_array_equal(checked.segment_ids, raw.segment_ids[order])

@@ -65,3 +65,15 @@ def test_select_and_sort():
     assert len(g.select(np.array([], dtype=int))) == 0
     with pytest.raises(ValueError, match="mask"):
         g.select(np.array([True, False]))
+
+
+def test_concatenate_keeps_order_and_needs_one_frame():
+    a, b = _set(3), _set(2)
+    c = GraspSet.concatenate([a, b])
+    assert len(c) == 5 and c.frame == a.frame
+    np.testing.assert_array_equal(c.scores, np.concatenate([a.scores, b.scores]))
+    np.testing.assert_array_equal(c.X[3:], b.X)
+    with pytest.raises(ValueError, match="different frames"):
+        GraspSet.concatenate([a, b.transformed(np.eye(4), "W")])
+    with pytest.raises(ValueError, match="at least one"):
+        GraspSet.concatenate([])

@@ -67,3 +67,27 @@ def test_model_presets_and_config_errors():
         T.load_config(None, {"optimm": {}})
     with pytest.raises(ValueError):
         T.model_config({"preset": "huge"})
+
+
+def test_init_starts_from_a_checkpoint_and_rejects_another_network(dataset, tmp_path):
+    first = tmp_path / "first"
+    T.train(_config(first, dataset, 20), progress=False)
+    fine = tmp_path / "fine"
+    cfg = _config(fine, dataset, 1)
+    cfg["init"] = str(first / "checkpoint_last.pt")
+    cfg["optim"]["lr"] = cfg["optim"]["lr_final"] = 0.0  # a zero step: the weights must be the initial ones
+    T.train(cfg, progress=False)
+    a = torch.load(first / "checkpoint_last.pt", weights_only=True)["state_dict"]
+    b = torch.load(fine / "checkpoint_last.pt", weights_only=True)["state_dict"]
+    assert all(torch.equal(a[k], b[k]) for k in a if not k.endswith("num_batches_tracked") and "running" not in k)
+    # the fine-tuned run starts near the first run's final loss, far below a fresh start
+    assert _losses(fine)[0] < 0.8 * _losses(first)[0]
+    other = _config(tmp_path / "other", dataset, 1)
+    other["model"] = {"preset": "tiny", "head_hidden": 8}
+    other["init"] = str(first / "checkpoint_last.pt")
+    with pytest.raises(ValueError, match="init.*head_hidden"):
+        T.train(other, progress=False)
+    missing = _config(tmp_path / "missing", dataset, 1)
+    missing["init"] = str(tmp_path / "nope.pt")
+    with pytest.raises(FileNotFoundError, match="init.*nope.pt"):
+        T.train(missing, progress=False)

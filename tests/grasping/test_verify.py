@@ -1,0 +1,86 @@
+"""grasping.verify: hand-vs-cloud clearance and the friction cone at the observed contact."""
+
+import numpy as np
+import pytest
+
+from grasping import gripper
+from grasping.types import GraspSet
+from grasping.verify import check_grasps
+
+D = gripper.BASELINE_DEPTH
+
+
+def _block(half=(0.02, 0.02, 0.015), centre=(0.0, 0.0, D), spacing=0.002):
+    """Surface samples of an axis-aligned block (metres), in G of the identity grasp."""
+    h, c = np.array(half), np.array(centre)
+    pts = []
+    for axis in range(3):
+        others = [a for a in range(3) if a != axis]
+        u = np.arange(-h[others[0]], h[others[0]] + 1e-9, spacing)
+        v = np.arange(-h[others[1]], h[others[1]] + 1e-9, spacing)
+        U, V = np.meshgrid(u, v)
+        for sign in (-1, 1):
+            p = np.zeros((U.size, 3))
+            p[:, others[0]], p[:, others[1]], p[:, axis] = U.ravel(), V.ravel(), sign * h[axis]
+            pts.append(p + c)
+    return np.concatenate(pts)
+
+
+def _grasps(widths, contacts, X=None):
+    n = len(widths)
+    X = np.tile(np.eye(4), (n, 1, 1)) if X is None else X
+    return GraspSet(X, np.array(widths, float), np.ones(n), np.array(contacts, float), np.zeros(n, np.int64), "G")
+
+
+def test_a_grasp_around_the_block_is_clear_and_inside_the_friction_cone():
+    block = _block()
+    side = [0.0, -0.02, D]              # on the -y face: normal along the closing axis
+    top = [0.0, 0.0, D - 0.015]         # on the face towards the palm: normal along the approach
+    r = check_grasps(_grasps([0.04, 0.04], [side, top]), block)
+    assert r.clear.tolist() == [True, True]
+    np.testing.assert_allclose(r.opening, [0.05, 0.05])
+    assert r.friction.tolist() == [True, False] and r.passed.tolist() == [True, False]
+
+
+def test_a_width_too_small_is_checked_fully_open_and_an_obstacle_in_the_palm_blocks():
+    block = _block()
+    side = [0.0, -0.02, D]
+    r = check_grasps(_grasps([0.03], [side]), block)   # commanded 4 cm: the pads are in the 4 cm block
+    assert r.clear[0] and r.opening[0] == gripper.MAX_OPENING
+    wide = _block(half=(0.02, 0.045, 0.015))            # 9 cm: inside the fingers even fully open
+    r = check_grasps(_grasps([0.04], [[0.0, -0.02, D]]), wide)
+    assert not r.clear[0] and np.isnan(r.opening[0])
+    palm = np.concatenate([block, [[0.0, 0.05, 0.0]]])  # one point inside the palm box
+    assert not check_grasps(_grasps([0.04], [side]), palm).clear[0]
+    # the margin grows the boxes: a point 2 mm outside the left pad's outer face collides only with a 3 mm
+    # margin at the commanded opening; fully open, the pad has moved past it
+    outer = np.concatenate([block, [[0.0, 0.025 + 0.008 + 0.002, D]]])
+    assert check_grasps(_grasps([0.04], [side]), outer, margin=0.0).opening[0] == pytest.approx(0.05)
+    assert check_grasps(_grasps([0.04], [side]), outer, margin=0.003).opening[0] == gripper.MAX_OPENING
+
+
+def test_the_checks_follow_the_grasp_pose():
+    block = _block()
+    angle = np.radians(90.0)                            # G turned about its approach axis: y_G along -x
+    R = np.array([[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]])
+    X = np.eye(4)
+    X[:3, :3] = R
+    X[:3, 3] = [0.3, -0.1, 0.2]
+    X_WG = X[None]
+    r = check_grasps(_grasps([0.04], [X[:3, :3] @ [0.0, -0.02, D] + X[:3, 3]], X_WG), block @ R.T + X[:3, 3])
+    assert r.clear[0] and r.friction[0]
+    tilt = np.radians(40.0)                             # the block turned 40 deg about the approach axis
+    Rz = np.array([[np.cos(tilt), -np.sin(tilt), 0], [np.sin(tilt), np.cos(tilt), 0], [0, 0, 1]])
+    contact = Rz @ [0.0, -0.02, D]
+    assert not check_grasps(_grasps([0.04], [contact]), _block() @ Rz.T).friction[0]  # 40 > atan(0.5)
+    assert check_grasps(_grasps([0.04], [contact]), _block() @ Rz.T, mu=1.0).friction[0]
+
+
+def test_empty_input_and_bad_arguments():
+    r = check_grasps(GraspSet.empty("G"), _block())
+    assert r.clear.shape == r.friction.shape == r.opening.shape == (0,)
+    r = check_grasps(_grasps([0.04], [[0.0, -0.02, D]]), np.zeros((2, 3)))
+    assert not r.passed[0]                              # too few points to see anything
+    for kwargs in ({"margin": -0.001}, {"opening_margin": -1.0}, {"mu": 0.0}, {"k": 2}):
+        with pytest.raises(ValueError, match="need opening_margin"):
+            check_grasps(_grasps([0.04], [[0.0, 0.0, D]]), _block(), **kwargs)
