@@ -25,9 +25,15 @@ from grasping.types import GraspSet
 
 FRICTION = 0.5
 """Coefficient of the friction cone (the annotation's)."""
-_REACH = 0.16
-"""[m] every point of the open hand's boxes lies within this radius of G's origin + 6 cm along z."""
-_REACH_Z = 0.06
+def _bounding_sphere() -> tuple[float, float]:
+    """(z of the centre on G's z axis, radius) of a sphere holding every corner of the fully open hand's boxes."""
+    signs = 2 * np.array(list(np.ndindex(2, 2, 2))) - 1
+    corners = np.concatenate([b.center + b.size / 2 * signs for b in gripper.hand_boxes(gripper.MAX_OPENING)])
+    z = (corners[:, 2].min() + corners[:, 2].max()) / 2
+    return float(z), float(np.linalg.norm(corners - [0.0, 0.0, z], axis=1).max())
+
+
+_REACH_Z, _REACH = _bounding_sphere()
 
 
 @dataclass(frozen=True)
@@ -61,7 +67,7 @@ def check_grasps(grasps: GraspSet, points: np.ndarray, opening_margin: float = 0
     tree = cKDTree(points)
     commanded = np.clip(grasps.widths + opening_margin, 0.0, gripper.MAX_OPENING)
     centres = grasps.X[:, :3, 3] + _REACH_Z * grasps.X[:, :3, 2]
-    near = tree.query_ball_point(centres, _REACH)
+    near = tree.query_ball_point(centres, _REACH + np.sqrt(3.0) * margin)  # boxes grown by margin
     for i in range(n):
         R, t = grasps.X[i, :3, :3], grasps.X[i, :3, 3]
         p_G = (points[near[i]] - t) @ R

@@ -136,6 +136,9 @@ class GraspGeneratorConfig:
     kind: str = "contact_graspnet"  # contact_graspnet | antipodal
     checkpoint: str = ""  # empty: the shipped checkpoint
     score_threshold: float = 0.23
+    # Contact-GraspNet: a target with fewer than 5 grasps above score_threshold keeps those above this
+    # one (the paper's 0.19; lower gives the filter more candidates on a target the network is unsure of).
+    fallback_threshold: float = 0.19
     max_grasps: int = 150
     # Contact-GraspNet on local regions around the target (the paper's robot setting) or on the whole
     # cloud; the shipped CPU-trained network saw whole scenes only and does better on them in the pick

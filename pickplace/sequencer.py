@@ -109,6 +109,7 @@ def make_grasp_generator(config: GraspGeneratorConfig, kind: str | None = None):
         from grasping.contact_graspnet.inference import ContactGraspNetGenerator
         network = ContactGraspNetGenerator.from_checkpoint(config.checkpoint or None,
                                                            score_threshold=config.score_threshold,
+                                                           fallback_threshold=config.fallback_threshold,
                                                            max_grasps=config.max_grasps,
                                                            forward_passes=config.forward_passes,
                                                            region_edge=tuple(config.region_edge),

@@ -15,7 +15,7 @@ data:
   val_views: 16
 optim:
   batch_size: 1
-  iterations: 7000
+  iterations: 4000
   lr: 0.0003
   lr_final: 0.00005
   decay_start: 0.1

@@ -84,3 +84,12 @@ def test_empty_input_and_bad_arguments():
     for kwargs in ({"margin": -0.001}, {"opening_margin": -1.0}, {"mu": 0.0}, {"k": 2}):
         with pytest.raises(ValueError, match="need opening_margin"):
             check_grasps(_grasps([0.04], [[0.0, 0.0, D]]), _block(), **kwargs)
+
+
+def test_points_at_the_far_corners_of_the_hand_are_seen():
+    block = _block()
+    side = [0.0, -0.02, D]
+    for box in gripper.hand_boxes(gripper.MAX_OPENING):
+        corner = box.center + box.size / 2 * np.array([1.0, 1.0, -1.0]) * 0.999
+        r = check_grasps(_grasps([0.075], [side]), np.concatenate([block, [corner]]))
+        assert not r.clear[0], box.name
