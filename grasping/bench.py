@@ -2,7 +2,7 @@
 
     python -m grasping.bench [--runs 10] [--warmup 2] [--threads N] [--no-write]
 
-Times sampling, grouping, MLPs, heads and selection of a full-scene forward (20000 points, 2048
+Times sampling, grouping, MLPs, heads, selection and the checks on the cloud of a full-scene forward (20000 points, 2048
 contacts, batch 1, eval mode, inference mode, random weights) on a synthetic 20000-point table-top
 cloud seen from ~1 m (camera frame), on the CPU (float32 and bfloat16 blocks) and on CUDA when present;
 reports the median (and minimum) of ``--runs`` runs after ``--warmup`` runs, and writes them into the
@@ -25,19 +25,22 @@ from grasping.benchmarks import cpu_model, write_section
 from grasping.contact_graspnet import representation as rep
 from grasping.contact_graspnet.inference import ContactGraspNetGenerator
 from grasping.contact_graspnet.model import ContactGraspNet
+from grasping.refine import refine_widths
+from grasping.verify import check_grasps
 from grasping.synthetic import table_top_cloud
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "BENCHMARKS.md"
 SECTION = "## Grasp generation"
-STAGES = ("sampling", "grouping", "MLPs", "heads", "selection")
+STAGES = ("sampling", "grouping", "MLPs", "heads", "selection", "checks")
 STAGE_LABELS = {
     "sampling": "sampling: farthest points 20000 -> 2048 -> 512 -> 128",
     "grouping": "grouping: ball queries of 3 levels + three-NN weights",
     "MLPs": "MLPs: set abstraction (incl. gathers) + feature propagation",
     "heads": "heads + 6-DoF grasps (Gram-Schmidt, widths)",
     "selection": "selection: score > 0.23, farthest-point sampling to 150",
+    "checks": "width refinement + cloud checks of the 150 (grasping.refine, grasping.verify)",
     "forward": "**network forward (sampling .. heads)**",
-    "predict": "predict() end to end (resampling, centring, forward, selection)",
+    "predict": "predict() end to end (resampling, centring, forward, selection, checks)",
 }
 
 
@@ -71,11 +74,13 @@ def time_stages(generator: ContactGraspNetGenerator, points_C: np.ndarray, runs:
 
             (out, X, widths, scores), t_heads = clock(heads)
             grasps, idx = generator.run_network(sample, seed=0)
-            _, t_select = clock(lambda: generator.select(grasps, np.full(len(idx), -1), None, "C"))
+            selected, t_select = clock(lambda: generator.select(
+                generator.candidates(grasps, np.full(len(idx), -1), False, "C"), -1))
+            _, t_checks = clock(lambda: check_grasps(refine_widths(selected, points_C), points_C))
             _, t_predict = clock(lambda: generator.predict(points_C, seed=0))
             if run >= warmup:
                 for key, value in zip((*STAGES, "forward", "predict"),
-                                      (t_sample, t_group, t_mlp, t_heads, t_select,
+                                      (t_sample, t_group, t_mlp, t_heads, t_select, t_checks,
                                        t_sample + t_group + t_mlp + t_heads, t_predict)):
                     times[key].append(value)
     return times
