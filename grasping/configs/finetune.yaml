@@ -10,7 +10,7 @@ init: models/contact_graspnet/contact_graspnet.pt
 model:
   preset: cpu_small
 data:
-  train: .cache/grasping/datasets/train_s1
+  train: .cache/grasping/datasets/train   # or --train-data DIR
   val: .cache/grasping/datasets/heldout
   val_views: 16
 optim:

@@ -91,3 +91,11 @@ def test_init_starts_from_a_checkpoint_and_rejects_another_network(dataset, tmp_
     missing["init"] = str(tmp_path / "nope.pt")
     with pytest.raises(FileNotFoundError, match="init.*nope.pt"):
         T.train(missing, progress=False)
+
+
+def test_finetune_config_starts_from_the_shipped_checkpoint():
+    cfg = T.load_config(T.REPO / "grasping" / "configs" / "finetune.yaml")
+    net_cfg = T.model_config(cfg["model"])
+    state = T.initial_weights(cfg["init"], net_cfg, torch.device("cpu"))
+    assert set(state) == set(ContactGraspNet(net_cfg).state_dict())
+    assert cfg["optim"]["lr"] < T.load_config(T.REPO / "grasping" / "configs" / "cpu_small.yaml")["optim"]["lr"]
