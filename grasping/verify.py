@@ -25,6 +25,8 @@ from grasping.types import GraspSet
 
 FRICTION = 0.5
 """Coefficient of the friction cone (the annotation's)."""
+
+
 def _bounding_sphere() -> tuple[float, float]:
     """(z of the centre on G's z axis, radius) of a sphere holding every corner of the fully open hand's boxes."""
     signs = 2 * np.array(list(np.ndindex(2, 2, 2))) - 1
@@ -61,9 +63,8 @@ def check_grasps(grasps: GraspSet, points: np.ndarray, opening_margin: float = 0
                          f"{margin}, {mu}, {k}")
     n = len(grasps)
     clear, opening = np.zeros(n, bool), np.full(n, np.nan)
-    friction = np.zeros(n, bool)
     if n == 0 or len(points) < k:
-        return CloudChecks(clear, opening, friction)
+        return CloudChecks(clear, opening, np.zeros(n, bool))
     tree = cKDTree(points)
     commanded = np.clip(grasps.widths + opening_margin, 0.0, gripper.MAX_OPENING)
     centres = grasps.X[:, :3, 3] + _REACH_Z * grasps.X[:, :3, 2]
