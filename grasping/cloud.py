@@ -27,6 +27,13 @@ def checked_cloud(points_C: np.ndarray, segments: np.ndarray | None = None
     return points[finite], segs.astype(np.int64)[finite]
 
 
+def pca_normals(points: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
+    """Unoriented unit normals (M, 3): the direction of least spread of each row of ``neighbours`` (M, k),
+    indices into ``points`` (N, 3)."""
+    nb = points[neighbours] - points[neighbours].mean(axis=1, keepdims=True)
+    return np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))[1][:, :, 0]
+
+
 def estimate_normals(points: np.ndarray, k: int = 16, viewpoint: np.ndarray | None = np.zeros(3),
                      segments: np.ndarray | None = None) -> np.ndarray:
     """Unit normals (N, 3) by PCA of each point's k nearest neighbours.
@@ -39,9 +46,7 @@ def estimate_normals(points: np.ndarray, k: int = 16, viewpoint: np.ndarray | No
     if n < 3:
         raise ValueError(f"normals need at least 3 points, got {n}")
     _, idx = cKDTree(points).query(points, k=min(k, n), workers=-1)
-    nb = points[idx] - points[idx].mean(axis=1, keepdims=True)
-    _, vectors = np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))
-    normals = vectors[:, :, 0]
+    normals = pca_normals(points, idx)
     if viewpoint is not None:
         towards = np.asarray(viewpoint, dtype=np.float64) - points
     else:

@@ -306,8 +306,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-refine-widths", action="store_true",
                    help="the network's own widths (default: widened and re-centred on the cloud, grasping.refine)")
     p.add_argument("--no-cloud-check", action="store_true",
-                   help="select among all of the network's predictions (default: drop those the observed cloud "
-                        "rules out, grasping.verify)")
+                   help="the network's own scores (default: grasps the observed cloud rules out are ranked "
+                        "down, grasping.verify)")
     p.add_argument("--cache", default=str(S.DEFAULT_CACHE), help="annotation cache (imported meshes live there)")
     p.add_argument("--threads", type=int, default=0)
     a = p.parse_args(argv)

@@ -21,6 +21,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from grasping import gripper
+from grasping.cloud import pca_normals
 from grasping.types import GraspSet
 
 FRICTION = 0.5
@@ -78,8 +79,6 @@ def check_grasps(grasps: GraspSet, points: np.ndarray, opening_margin: float = 0
                 break
             if o >= gripper.MAX_OPENING:
                 break
-    _, idx = tree.query(grasps.contacts, k=k)
-    nb = points[idx] - points[idx].mean(axis=1, keepdims=True)
-    normals = np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))[1][:, :, 0]  # smallest eigenvalue's vector
+    normals = pca_normals(points, tree.query(grasps.contacts, k=k)[1])
     friction = np.abs(np.einsum("ni,ni->n", normals, grasps.X[:, :3, 1])) >= np.cos(np.arctan(mu))
     return CloudChecks(clear, opening, friction)

@@ -151,9 +151,9 @@ class GraspGeneratorConfig:
     # Widen and re-centre a Contact-GraspNet grasp whose target's observed points would stay inside a
     # finger even fully open (grasping.refine): the network's widths run small on household objects.
     refine_widths: bool = True
-    # Drop Contact-GraspNet grasps that the observed cloud rules out before selection (grasping.verify):
-    # the hand inside it at the commanded opening and fully open, or the contact's surface outside the
-    # friction cone.
+    # Rank down selected Contact-GraspNet grasps that the observed cloud rules out (grasping.verify): the
+    # score is multiplied by 0.3 per failed check (the hand inside the cloud at the commanded opening and
+    # fully open; the contact's surface outside the friction cone).
     cloud_check: bool = True
 
 
