@@ -6,7 +6,8 @@ cloud in the camera frame C (ids >= 0; without segments every point off the supp
 1. Crop the cloud to a ball around the target (its bounding radius + ``crop_margin``) and voxel-
    downsample it (``voxel``, per label). Non-target voxels are obstacles.
 2. Support plane: RANSAC on the non-target voxels (the table), normal towards the camera, target above
-   it, extending beyond the target's footprint (so a face of the target is none). Its inliers leave
+   it, extending beyond the target's footprint (so a face of the target is none); given the upward
+   direction ``up_C``, its normal must also be within ``MAX_SUPPORT_TILT`` of it. Its inliers leave
    the obstacle set; the hand must stay ``table_clearance`` above it instead.
 3. Normals by PCA of the target voxels, oriented towards the camera (``viewpoint``).
 4. Single-view completion (the unseen back): the target is assumed mirror-symmetric about a vertical
@@ -58,7 +59,7 @@ import numpy as np
 from scipy.spatial import ConvexHull, cKDTree
 
 from grasping import gripper
-from grasping.cloud import checked_cloud, estimate_normals, fit_plane, voxel_downsample
+from grasping.cloud import checked_cloud, estimate_normals, fit_plane, unit_vector, voxel_downsample
 from grasping.types import GraspSet
 
 _D = gripper.BASELINE_DEPTH
@@ -76,12 +77,14 @@ _HAND_BOTTOM = min(c[2] - h[2] for c, h in _FIXED)        # back of the palm
 _WINDOW = gripper.MAX_OPENING                             # closing-axis window (m) for the extent
 _BIN = 0.0025                                             # closing-axis bin (m) of the clustering
 _GAP_BINS = 2                                             # gaps below 2 * 2 bins (1 cm) merge
+MAX_SUPPORT_TILT = np.radians(30.0)
+"""Largest angle (rad) between the support plane's normal and the given upward direction."""
 _EDGE_ON = np.sin(np.radians(10.0))      # |<n, closing axis>| below this: the contact face is seen edge-on
 
 
 class AntipodalGenerator:
-    """Single-view heuristic grasp sampler with the generator interface ``predict(points_C, segments, seed)``
-    (see the module docstring)."""
+    """Single-view heuristic grasp sampler with the generator interface ``predict(points_C, segments, seed,
+    up_C)`` (see the module docstring)."""
 
     def __init__(self, n_samples: int = 64, friction_coefficient: float = 0.5, max_grasps: int = 150,
                  voxel: float = 0.004, crop_margin: float = 0.2, normal_neighbours: int = 12,
@@ -126,21 +129,22 @@ class AntipodalGenerator:
     # ------------------------------------------------------------------ interface
 
     def predict(self, points_C: np.ndarray, segments: np.ndarray | None = None, seed: int = 0,
-                frame: str = "C") -> GraspSet:
+                frame: str = "C", up_C: np.ndarray | None = None) -> GraspSet:
         """Grasps X_CG for ``points_C`` (N, 3) on each segment id >= 0 of ``segments`` (N,) (ids < 0 are
         obstacles and support only); without segments, on the points off the support plane. Sorted by
-        score, at most ``max_grasps``."""
+        score, at most ``max_grasps``. ``up_C`` (3,): the upward direction in C, if known (step 2)."""
+        up = None if up_C is None else unit_vector(up_C, "up_C")
         points, segs = checked_cloud(points_C, segments)
         if len(points) < self.min_points:
             return GraspSet.empty(frame)
         rng = np.random.default_rng(seed)
         parts = []
         if segs is None:
-            parts.append(self._predict_target(points, None, -1, rng))
+            parts.append(self._predict_target(points, None, -1, rng, up))
         else:
             ids, counts = np.unique(segs[segs >= 0], return_counts=True)
             for sid in ids[counts >= self.min_points]:
-                parts.append(self._predict_target(points, segs, int(sid), rng))
+                parts.append(self._predict_target(points, segs, int(sid), rng, up))
         parts = [p for p in parts if p is not None]
         if not parts:
             return GraspSet.empty(frame)
@@ -150,7 +154,7 @@ class AntipodalGenerator:
 
     # ------------------------------------------------------------------ one target
 
-    def _predict_target(self, points, segs, sid, rng):
+    def _predict_target(self, points, segs, sid, rng, up):
         is_target = np.ones(len(points), bool) if segs is None else segs == sid
         target_raw = points[is_target]
         centre = target_raw.mean(axis=0)
@@ -163,7 +167,7 @@ class AntipodalGenerator:
         vox, lab, _ = voxel_downsample(crop, self.voxel, crop_target.astype(np.int64))
         target, others = vox[lab == 1], vox[lab == 0]
 
-        plane = self._support_plane(others if segs is not None else vox, target, centre)
+        plane = self._support_plane(others if segs is not None else vox, target, centre, up)
         if plane is not None:
             n_s, c_s, _ = plane
             height = others @ n_s - c_s
@@ -210,8 +214,9 @@ class AntipodalGenerator:
         X, widths, scores, contacts = (np.concatenate(a) for a in zip(*out))
         return X, widths, scores, contacts, np.full(len(X), sid, np.int64)
 
-    def _support_plane(self, candidates, target, target_centre):
-        """(n, c, inliers) of the support plane n.x = c below the target, n towards the camera, or None."""
+    def _support_plane(self, candidates, target, target_centre, up):
+        """(n, c, inliers) of the support plane n.x = c below the target, n towards the camera, or None;
+        with ``up`` (unit, or None) n within MAX_SUPPORT_TILT of it."""
         if len(candidates) < 50:
             return None
         view = self.viewpoint
@@ -224,7 +229,10 @@ class AntipodalGenerator:
             normals[flip] *= -1
             offsets[flip] *= -1
             h = target @ normals.T - offsets     # (M, K) target heights
-            return (h < -0.01).mean(axis=0) <= 0.05
+            ok = (h < -0.01).mean(axis=0) <= 0.05
+            if up is not None:
+                ok &= normals @ up >= np.cos(MAX_SUPPORT_TILT)
+            return ok
 
         fit = fit_plane(candidates, threshold=self.table_clearance, iterations=150, seed=0, accept=accept)
         if fit is None:

@@ -27,6 +27,15 @@ def checked_cloud(points_C: np.ndarray, segments: np.ndarray | None = None
     return points[finite], segs.astype(np.int64)[finite]
 
 
+def unit_vector(v, name: str) -> np.ndarray:
+    """``v`` as a unit float64 vector (3,); a wrong shape, a non-finite or a zero vector raises ValueError
+    naming the argument ``name``."""
+    a = np.asarray(v, dtype=np.float64)
+    if a.shape != (3,) or not np.isfinite(a).all() or np.linalg.norm(a) < 1e-9:
+        raise ValueError(f"{name} must be a finite non-zero 3-vector, got {v!r}")
+    return a / np.linalg.norm(a)
+
+
 def pca_normals(points: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
     """Unoriented unit normals (M, 3): the direction of least spread of each row of ``neighbours`` (M, k),
     indices into ``points`` (N, 3)."""

@@ -124,7 +124,7 @@ def _labels_at(geo: SceneGeometry, X_WG: np.ndarray, openings: np.ndarray, mu: f
 
 
 def load_generators(checkpoint: str | None, device: str = "cpu", baseline: bool = True, forward_passes: int = 1,
-                    refine_widths: bool = True, cloud_check: bool = True) -> dict:
+                    refine_widths: bool = True, cloud_check: bool = True, top_down_weight: float = 2.0) -> dict:
     gens = {}
     if checkpoint:
         from grasping.contact_graspnet.inference import ContactGraspNetGenerator
@@ -132,7 +132,8 @@ def load_generators(checkpoint: str | None, device: str = "cpu", baseline: bool 
         gens["contact_graspnet"] = ContactGraspNetGenerator.from_checkpoint(checkpoint, device=device,
                                                                             forward_passes=forward_passes,
                                                                             refine_widths=refine_widths,
-                                                                            cloud_check=cloud_check)
+                                                                            cloud_check=cloud_check,
+                                                                            top_down_weight=top_down_weight)
     if baseline:
         from grasping.antipodal import AntipodalGenerator
 
@@ -162,7 +163,7 @@ def evaluate(generators: dict, data_dir: Path, n_scenes: int | None = None, view
             visible = [k for k in range(len(scene.object_ids)) if (segs == k).sum() >= MIN_SEGMENT_POINTS]
             for name, gen in generators.items():
                 t0 = time.perf_counter()
-                g = gen.predict(pts, segments=segs, seed=seed + si)
+                g = gen.predict(pts, segments=segs, seed=seed + si, up_C=X_WC[:3, :3].T @ [0.0, 0.0, 1.0])
                 dt = time.perf_counter() - t0
                 X_WG = np.einsum("ij,njk->nik", X_WC, g.X) if len(g) else np.zeros((0, 4, 4))
                 lab = scene_labels(geo, X_WG, g.widths, margin=opening_margin, open_wide_retry=open_wide_retry)
@@ -308,6 +309,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-cloud-check", action="store_true",
                    help="the network's own scores (default: grasps the observed cloud rules out are ranked "
                         "down, grasping.verify)")
+    p.add_argument("--top-down-weight", type=float, default=2.0,
+                   help="Contact-GraspNet's preference for grasps from above (0: off); default %(default)s")
     p.add_argument("--cache", default=str(S.DEFAULT_CACHE), help="annotation cache (imported meshes live there)")
     p.add_argument("--threads", type=int, default=0)
     a = p.parse_args(argv)
@@ -321,7 +324,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.forward_passes < 1:
         raise SystemExit(f"--forward-passes must be >= 1, got {a.forward_passes}")
     gens = load_generators(a.checkpoint, a.device, not a.no_baseline, a.forward_passes, not a.no_refine_widths,
-                           not a.no_cloud_check)
+                           not a.no_cloud_check, a.top_down_weight)
     if not gens:
         raise SystemExit("nothing to evaluate: give --checkpoint and/or keep the baseline")
     if a.opening_margin < 0:
@@ -336,6 +339,7 @@ def main(argv: list[str] | None = None) -> int:
                                                   "forward_passes": a.forward_passes,
                                                   "refine_widths": not a.no_refine_widths,
                                                   "cloud_check": not a.no_cloud_check,
+                                                  "top_down_weight": a.top_down_weight,
                                                   "open_wide_retry": not a.no_open_wide_retry,
                                                   "generators": summary}, indent=1))
     (out / "records.json").write_text(json.dumps(records))

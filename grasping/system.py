@@ -4,7 +4,8 @@ Input ports: ``point_cloud`` (abstract drake PointCloud, points in C, metres; Na
 ignored), ``X_WC`` (abstract RigidTransform, camera pose in W) and the optional ``segments`` (abstract
 np.ndarray (N,) of integer segment ids in the cloud's point order, -1 = none; unconnected = no segments).
 Output port: ``grasps_W`` (abstract GraspSet of X_WG, frame "W"). The output is cached and recomputed
-only when an input changes.
+only when an input changes. The generator is also given the upward direction of W (+z, against
+gravity) in C, ``up_C`` = R_CW [0, 0, 1].
 """
 
 from __future__ import annotations
@@ -21,8 +22,9 @@ from grasping.types import GraspSet
 
 
 class GraspGeneratorSystem(LeafSystem):
-    """Runs ``generator.predict(points_C, segments, seed=seed)`` (Contact-GraspNet or the antipodal
-    sampler; any object with that method returning a GraspSet in C) and re-expresses the result in W.
+    """Runs ``generator.predict(points_C, segments, seed=seed, up_C=up_C)`` (Contact-GraspNet or the
+    antipodal sampler; any object with that method returning a GraspSet in C) and re-expresses the result
+    in W.
     ``local_regions=True`` is passed on to generators that support it (Contact-GraspNet)."""
 
     def __init__(self, generator: Any, seed: int = 0, local_regions: bool = False):
@@ -48,5 +50,6 @@ class GraspGeneratorSystem(LeafSystem):
             if segments.shape != (len(points_C),):
                 raise ValueError(f"GraspGeneratorSystem: 'segments' has shape {segments.shape}, "
                                  f"the point cloud has {len(points_C)} points")
-        grasps_C = self._generator.predict(points_C, segments, seed=self._seed, **self._options)
+        up_C = X_WC.rotation().inverse().multiply(np.array([0.0, 0.0, 1.0]))
+        grasps_C = self._generator.predict(points_C, segments, seed=self._seed, up_C=up_C, **self._options)
         output.set_value(grasps_C.transformed(X_WC.GetAsMatrix4(), "W"))

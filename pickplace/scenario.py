@@ -155,6 +155,9 @@ class GraspGeneratorConfig:
     # score is multiplied by 0.3 per failed check (the hand inside the cloud at the commanded opening and
     # fully open; the contact's surface outside the friction cone).
     cloud_check: bool = True
+    # Contact-GraspNet: prefer grasps from above, score x (1 + w max(0, approach . down)) / (1 + w), as the
+    # antipodal baseline does (0: off).
+    top_down_weight: float = 2.0
 
 
 @dataclass

@@ -99,7 +99,7 @@ class _State:
 
 
 def make_grasp_generator(config: GraspGeneratorConfig, kind: str | None = None):
-    """`generate(points_C, segments, seed) -> GraspSet` for `kind` (default config.kind):
+    """`generate(points_C, segments, seed, up_C) -> GraspSet` for `kind` (default config.kind):
     contact_graspnet (the shipped or configured checkpoint) or antipodal."""
     kind = kind or config.kind
     if kind == "antipodal":
@@ -114,7 +114,8 @@ def make_grasp_generator(config: GraspGeneratorConfig, kind: str | None = None):
                                                            forward_passes=config.forward_passes,
                                                            region_edge=tuple(config.region_edge),
                                                            refine_widths=config.refine_widths,
-                                                           cloud_check=config.cloud_check)
+                                                           cloud_check=config.cloud_check,
+                                                           top_down_weight=config.top_down_weight)
         return functools.partial(network.predict, local_regions=config.local_regions)
     raise ValueError(f"grasp generator: expected contact_graspnet or antipodal, got {kind!r}")
 
@@ -125,8 +126,8 @@ class PickSequencer(LeafSystem):
     def __init__(self, scene: PlanningScene, generate, target: str, target_label: int, q_home,
                  planner: PlannerConfig | None = None, seed: int = 0, max_plans: int = 5,
                  period: float = 0.01, min_visible_points: int = 30):
-        """`generate(points_C, segments=, seed=) -> GraspSet` (see make_grasp_generator); the target's
-        points get segment 0, all others -1."""
+        """`generate(points_C, segments=, seed=, up_C=) -> GraspSet` (see make_grasp_generator); the
+        target's points get segment 0, all others -1; up_C is world +z in the camera frame."""
         super().__init__()
         self._scene, self._generate, self._planner = scene, generate, planner or PlannerConfig()
         self._target, self._label, self._q_home = target, int(target_label), np.asarray(q_home, float)
@@ -254,7 +255,8 @@ class PickSequencer(LeafSystem):
             return self._finish(s, Cause.NOT_VISIBLE, t, q)
 
         t0 = time.perf_counter()
-        grasps_C: GraspSet = self._generate(points_C, segments=segments, seed=self._seed)
+        up_C = X_WC.rotation().inverse().multiply(np.array([0.0, 0.0, 1.0]))  # against gravity, in C
+        grasps_C: GraspSet = self._generate(points_C, segments=segments, seed=self._seed, up_C=up_C)
         grasps_C = grasps_C.select(grasps_C.segment_ids == 0)
         record.timings["generate"] = time.perf_counter() - t0
         record.grasps = len(grasps_C)

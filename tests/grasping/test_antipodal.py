@@ -164,3 +164,23 @@ def test_normals_of_a_plane_face_the_viewpoint():
     np.testing.assert_allclose(n, np.broadcast_to([0, 0, -1.0], n.shape), atol=1e-6)
     pts, segs = checked_cloud(np.array([[0, 0, 1.0], [np.nan, 0, 0], [1, 1, np.inf]]), np.array([3, 4, 5]))
     assert pts.shape == (1, 3) and segs.tolist() == [3]
+
+
+def test_upward_direction_constrains_the_support_plane():
+    cloud = table_top_cloud()
+    segs = np.where(cloud.segments == 4, 0, -1)
+    gen = AntipodalGenerator()
+    up_C = cloud.X_WC[:3, :3].T @ [0.0, 0.0, 1.0]
+    plain = gen.predict(cloud.points_C, segments=segs, seed=3)
+    # the right direction keeps the table as the support: the same grasps
+    same = gen.predict(cloud.points_C, segments=segs, seed=3, up_C=up_C)
+    np.testing.assert_array_equal(same.X, plain.X)
+    np.testing.assert_array_equal(same.scores, plain.scores)
+    # world x as "up" rules the table out: no support plane, no top-down frames or term, and no table
+    # clearance either, so the grasps change
+    sideways = gen.predict(cloud.points_C, segments=segs, seed=3, up_C=cloud.X_WC[:3, :3].T @ [1.0, 0.0, 0.0])
+    assert len(sideways) and not np.array_equal(sideways.scores, plain.scores)
+    from_above = [((g.X[:, :3, 2] @ cloud.X_WC[:3, :3].T)[:, 2] < -0.99).sum() for g in (plain, sideways)]
+    assert from_above[0] >= 5 and from_above[1] < from_above[0]
+    with pytest.raises(ValueError, match="up_C must be a finite non-zero 3-vector"):
+        gen.predict(cloud.points_C, segments=segs, up_C=[0.0, 0.0])

@@ -199,3 +199,31 @@ def test_cloud_check_ranks_down_the_grasps_the_cloud_rules_out(scene_cloud):
     np.testing.assert_allclose(checked.scores, expected[order])
     np.testing.assert_allclose(checked.X, raw.X[order])
     np.testing.assert_array_equal(checked.segment_ids, raw.segment_ids[order])
+
+
+def test_top_down_preference_given_the_upward_direction(scene_cloud):
+    net = ContactGraspNet.from_checkpoint()
+    segs = scene_cloud.segments.copy()
+    segs[segs == 0] = -1
+    plain = ContactGraspNetGenerator(net, top_down_weight=0.0).predict(scene_cloud.points_C, segs, seed=2)
+    up_C = scene_cloud.X_WC[:3, :3].T @ [0.0, 0.0, 1.0]
+    for w in (2.0, 5.0):
+        gen = ContactGraspNetGenerator(net, top_down_weight=w)
+        np.testing.assert_allclose(gen.predict(scene_cloud.points_C, segs, seed=2).scores, plain.scores)  # no up
+        ranked = gen.predict(scene_cloud.points_C, segs, seed=2, up_C=3.0 * up_C)  # any length
+        down = np.clip(-(plain.X[:, :3, 2] @ up_C), 0.0, None)
+        assert down.min() < 0.5 and down.max() > 0.95
+        expected = plain.scores * (1 + w * down) / (1 + w)
+        order = np.argsort(-expected, kind="stable")
+        assert (order != np.arange(len(order))).any()                       # the ranking changes
+        np.testing.assert_allclose(ranked.scores, expected[order])
+        np.testing.assert_allclose(ranked.X, plain.X[order])
+    # grasps from above move up the ranking
+    top = ContactGraspNetGenerator(net).predict(scene_cloud.points_C, segs, seed=2, up_C=up_C)
+    assert -(top.X[:10, :3, 2] @ up_C).mean() > -(plain.X[:10, :3, 2] @ up_C).mean()
+    gen = ContactGraspNetGenerator(net)
+    for bad in ([0.0, 0.0, 0.0], [0.0, 1.0], [np.nan, 0.0, 1.0]):
+        with pytest.raises(ValueError, match="up_C must be a finite non-zero 3-vector"):
+            gen.predict(scene_cloud.points_C, segs, up_C=bad)
+    with pytest.raises(ValueError, match="top_down_weight must be >= 0, got -1"):
+        ContactGraspNetGenerator(net, top_down_weight=-1.0)

@@ -48,7 +48,8 @@ def test_output_in_world_frame_and_cached_on_inputs():
     assert out.segment_ids.tolist() == [7]
     points, segments, seed, options = gen.calls[0]
     np.testing.assert_allclose(points, pts.astype(np.float32), rtol=1e-6)
-    assert segments is None and seed == 5 and options == {}
+    assert segments is None and seed == 5 and set(options) == {"up_C"}
+    np.testing.assert_allclose(options["up_C"], X_WC.rotation().matrix().T @ [0.0, 0.0, 1.0])  # world +z in C
     # cached: evaluating again and advancing time do not rerun the generator
     system.GetOutputPort("grasps_W").Eval(context)
     context.SetTime(3.0)
@@ -70,7 +71,8 @@ def test_segments_port_is_optional_and_passed_through():
     system.GetInputPort("X_WC").FixValue(context, RigidTransform())
     system.GetInputPort("segments").FixValue(context, np.arange(20))
     system.GetOutputPort("grasps_W").Eval(context)
-    assert gen.calls[-1][1].tolist() == list(range(20)) and gen.calls[-1][3] == {"local_regions": True}
+    assert gen.calls[-1][1].tolist() == list(range(20)) and gen.calls[-1][3]["local_regions"] is True
+    np.testing.assert_allclose(gen.calls[-1][3]["up_C"], [0.0, 0.0, 1.0])
     system.GetInputPort("segments").FixValue(context, np.arange(3))
     with pytest.raises(ValueError, match="'segments' has shape"):
         system.GetOutputPort("grasps_W").Eval(context)

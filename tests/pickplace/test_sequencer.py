@@ -43,14 +43,16 @@ def test_no_grasp_on_the_target_ends_the_attempt(view):
     scenario = view[0]
     calls = []
 
-    def generate(points_C, segments, seed):
-        calls.append((len(points_C), int((segments == 0).sum()), seed))
+    def generate(points_C, segments, seed, up_C):
+        calls.append((len(points_C), int((segments == 0).sum()), seed, up_C))
         return GraspSet.empty("C")
 
     sequencer, context = run(view, generate)
     record = sequencer.GetOutputPort("record").Eval(context)
     assert record.cause == "no_grasp_on_target" and sequencer.is_done(context)
     assert len(calls) == 1 and calls[0][1] == record.visible_points > 500 and calls[0][2] == 2
+    R_WC = view[1]["camera0.X_WC"].rotation().matrix()
+    np.testing.assert_allclose(calls[0][3], R_WC.T @ [0.0, 0.0, 1.0], atol=1e-12)  # world up in C
     q_d = sequencer.GetOutputPort("arm.desired_state").Eval(context)
     np.testing.assert_allclose(q_d[:7], scenario.robot.initial_positions, atol=1e-9)  # holds still
     np.testing.assert_allclose(q_d[7:], 0.0)
