@@ -1,7 +1,7 @@
 """Command line.
 
   pickplace run SCENARIO.yaml [--duration S] [--meshcat] [--record FILE.html]
-  pickplace experiment EXPERIMENT.yaml --generator contact_graspnet|antipodal [--workers N]
+  pickplace experiment EXPERIMENT.yaml --generator contact_graspnet|antipodal|module:Name [--workers N]
                        [--executor local|ray] [--record DIR] [--out DIR]
   pickplace replay EXPERIMENT.yaml --reference results/contact_graspnet --generator antipodal --out DIR
 """
@@ -14,7 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-from pickplace.scenario import ScenarioError, load_scenario
+from pickplace.scenario import ScenarioError, check_generator_name, load_scenario
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -54,18 +54,19 @@ def _experiment(args: argparse.Namespace) -> int:
     summaries, rows, walls = {}, {}, {}
     targets = {p.stem: load_scenario(p).targets for p in scenes}
     for generator in args.generator:
-        out_dir = out_root / generator
+        name = results_folder_name(generator)
+        out_dir = out_root / name
         t0 = time.perf_counter()
-        record_dir = args.record / generator if args.record else None
+        record_dir = args.record / name if args.record else None
         if record_dir:
             record_dir.mkdir(parents=True, exist_ok=True)
         n_before = finished_attempts(out_dir)
-        rows[generator] = run_experiment(args.experiment, generator, out_dir, workers=args.workers,
-                                         executor=args.executor, record_dir=record_dir)
+        rows[name] = run_experiment(args.experiment, generator, out_dir, workers=args.workers,
+                                    executor=args.executor, record_dir=record_dir)
         seconds = time.perf_counter() - t0
         _add_wall_time(out_dir / "wall_time.json", seconds, finished_attempts(out_dir) - n_before, args.workers)
-        summaries[generator] = summarize(rows[generator], targets)
-        t = summaries[generator]["total"]
+        summaries[name] = summarize(rows[name], targets)
+        t = summaries[name]["total"]
         print(f"{generator}: success {100 * t['success_rate']:.1f} % ({t['success']}/{t['targets']}), first attempt "
               f"{100 * t['first_attempt_rate']:.1f} %, {t['attempts']} attempts, "
               f"{seconds / 60:.1f} min in this run")
@@ -101,6 +102,18 @@ def _replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _generator_name(value: str) -> str:
+    try:
+        return check_generator_name(value)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from exc
+
+
+def results_folder_name(generator: str) -> str:
+    """The results subfolder of a generator: its name, ':' (of an import path) as '_'."""
+    return generator.replace(":", "_")
+
+
 def _add_wall_time(path: Path, seconds: float, new_attempts: int, workers: int) -> None:
     """Accumulate in `path` the wall time (s) of the invocations that ran attempts (a resumed run adds its
     share; one that only found finished attempts adds nothing)."""
@@ -129,8 +142,9 @@ def main(argv: list[str] | None = None) -> int:
     run.set_defaults(func=_run)
     exp = sub.add_parser("experiment", help="the two-attempt pick experiment over a list of scenes")
     exp.add_argument("experiment", type=Path, help="experiment YAML file (scenarios/experiment.yaml)")
-    exp.add_argument("--generator", nargs="+", choices=["contact_graspnet", "antipodal"],
-                     default=["contact_graspnet", "antipodal"], help="grasp generators to run, one after the other")
+    exp.add_argument("--generator", nargs="+", type=_generator_name, default=["contact_graspnet", "antipodal"],
+                     help="grasp generators to run, one after the other: contact_graspnet, antipodal or your "
+                          "own as an import path module:Name (results in OUT/<name with ':' as '_'>)")
     exp.add_argument("--workers", type=int, default=1, help="scenes simulated in parallel")
     exp.add_argument("--executor", choices=["local", "serial", "ray"], default="local")
     exp.add_argument("--record", type=Path, default=None, metavar="DIR", help="Meshcat HTML playback per scene")
@@ -141,7 +155,8 @@ def main(argv: list[str] | None = None) -> int:
     rep.add_argument("experiment", type=Path, help="the experiment YAML file the reference ran")
     rep.add_argument("--reference", type=Path, required=True,
                      help="a generator's results folder holding attempts.jsonl (e.g. results/contact_graspnet)")
-    rep.add_argument("--generator", choices=["contact_graspnet", "antipodal"], required=True)
+    rep.add_argument("--generator", type=_generator_name, required=True,
+                     help="contact_graspnet, antipodal or an import path module:Name")
     rep.add_argument("--workers", type=int, default=1, help="scenes replayed in parallel")
     rep.add_argument("--executor", choices=["local", "serial", "ray"], default="local")
     rep.add_argument("--out", type=Path, required=True, help="output folder (resumes what is there)")

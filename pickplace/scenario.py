@@ -17,6 +17,7 @@ exist.
 """
 import dataclasses
 import difflib
+import re
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -130,10 +131,23 @@ class RgbdCameraConfig:
     depth_noise: DepthNoiseConfig = field(default_factory=DepthNoiseConfig)
 
 
+BUILTIN_GENERATORS = ("contact_graspnet", "antipodal")
+_PLUGIN = re.compile(r"^[A-Za-z_][\w.]*:[A-Za-z_]\w*$")
+
+
+def check_generator_name(kind: str) -> str:
+    """``kind`` if it names a generator: one of BUILTIN_GENERATORS or an import path ``module:Name`` (a
+    class, or a function, that builds an object with ``predict(points_C, segments, seed, up_C)``);
+    ValueError otherwise."""
+    if kind in BUILTIN_GENERATORS or _PLUGIN.match(kind):
+        return kind
+    raise ValueError(f"expected contact_graspnet, antipodal or an import path 'module:Name', got {kind!r}")
+
+
 @dataclass
 class GraspGeneratorConfig:
     """Which grasp generator to use; filled by the grasping issues."""
-    kind: str = "contact_graspnet"  # contact_graspnet | antipodal
+    kind: str = "contact_graspnet"  # contact_graspnet | antipodal | module:Name (your own, see README)
     checkpoint: str = ""  # empty: the shipped checkpoint
     score_threshold: float = 0.23
     # Contact-GraspNet: a target with fewer than 5 grasps above score_threshold keeps those above this
@@ -421,9 +435,10 @@ def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
             _fail(source, f"{key}.depth_noise", "expected sigma >= 0 and clip >= 0 [m]")
         if cam.look_at is not None and np.allclose(cam.look_at.eye, cam.look_at.target):
             _fail(source, f"{key}.look_at", "eye and target coincide")
-    if scenario.grasp_generator.kind not in ("contact_graspnet", "antipodal"):
-        _fail(source, "grasp_generator.kind",
-              f"expected contact_graspnet or antipodal, got '{scenario.grasp_generator.kind}'")
+    try:
+        check_generator_name(scenario.grasp_generator.kind)
+    except ValueError as exc:
+        _fail(source, "grasp_generator.kind", str(exc))
     if scenario.grasp_generator.forward_passes < 1:
         _fail(source, "grasp_generator.forward_passes",
               f"expected an integer >= 1, got {scenario.grasp_generator.forward_passes}")

@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import functools
+import importlib
 import time
 from dataclasses import dataclass, field
 
@@ -32,7 +33,7 @@ from grasping.types import GraspSet
 from pickplace.feasibility import SceneCloud, filter_grasps
 from pickplace.planner import concatenate, held_object_box, plan_joint_motion, plan_pick
 from pickplace.planning_scene import PlanningScene, segment_columns
-from pickplace.scenario import GraspGeneratorConfig, PlannerConfig
+from pickplace.scenario import GraspGeneratorConfig, PlannerConfig, check_generator_name
 
 OPEN_WIDTH = 0.08  # [m]
 CLOSE_TIME = 1.0  # [s] of simulated time given to the fingers to close
@@ -100,8 +101,9 @@ class _State:
 
 def make_grasp_generator(config: GraspGeneratorConfig, kind: str | None = None):
     """`generate(points_C, segments, seed, up_C) -> GraspSet` for `kind` (default config.kind):
-    contact_graspnet (the shipped or configured checkpoint) or antipodal."""
-    kind = kind or config.kind
+    contact_graspnet (the shipped or configured checkpoint), antipodal, or ``module:Name``: ``Name()``
+    from the importable ``module`` (no arguments; it must have a ``predict`` method)."""
+    kind = check_generator_name(kind or config.kind)
     if kind == "antipodal":
         from grasping.antipodal import AntipodalGenerator
         return AntipodalGenerator(max_grasps=config.max_grasps).predict
@@ -117,7 +119,19 @@ def make_grasp_generator(config: GraspGeneratorConfig, kind: str | None = None):
                                                            cloud_check=config.cloud_check,
                                                            top_down_weight=config.top_down_weight)
         return functools.partial(network.predict, local_regions=config.local_regions)
-    raise ValueError(f"grasp generator: expected contact_graspnet or antipodal, got {kind!r}")
+    module_name, name = kind.split(":")
+    try:
+        factory = getattr(importlib.import_module(module_name), name)
+    except ImportError as exc:
+        raise ValueError(f"grasp generator {kind!r}: cannot import module {module_name!r} ({exc}; is it installed "
+                         "or on PYTHONPATH?)") from exc
+    except AttributeError as exc:
+        raise ValueError(f"grasp generator {kind!r}: module {module_name!r} has no {name!r}") from exc
+    generator = factory()
+    if not callable(getattr(generator, "predict", None)):
+        raise ValueError(f"grasp generator {kind!r}: {name}() returned a {type(generator).__name__} without a "
+                         "predict(points_C, segments, seed, up_C) method")
+    return generator.predict
 
 
 class PickSequencer(LeafSystem):

@@ -114,7 +114,7 @@ def test_wrong_mesh_suffix(tmp_path):
     ("objects: [{name: a, model: apple}, {name: a, model: mug}]\n", "objects[1].name: name 'a' is already used"),
     ("cameras: [{config: {depth: false}}]\n", "cameras[0].config.depth: an RGB-D camera needs depth: true"),
     ("cameras: [{config: {depth: true, z_near: 2.0, z_far: 1.0}}]\n", "cameras[0].config.z_near/z_far"),
-    ("grasp_generator: {kind: magic}\n", "grasp_generator.kind: expected contact_graspnet or antipodal"),
+    ("grasp_generator: {kind: magic}\n", "grasp_generator.kind: expected contact_graspnet, antipodal or an import path"),
     ("grasp_generator: {forward_passes: 0}\n", "grasp_generator.forward_passes: expected an integer >= 1, got 0"),
     ("grasp_generator: {max_grasps: 0}\n", "grasp_generator.max_grasps: expected an integer >= 1"),
     ("grasp_generator: {region_edge: [0.6, 0.3]}\n", "grasp_generator.region_edge: expected [min, max]"),
