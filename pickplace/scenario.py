@@ -172,6 +172,9 @@ class GraspGeneratorConfig:
     # Contact-GraspNet: prefer grasps from above, score x (1 + w max(0, approach . down)) / (1 + w), as the
     # antipodal baseline does (0: off).
     top_down_weight: float = 2.0
+    # Contact-GraspNet: add to each grasp a copy turned about its closing axis (same finger line) by up to
+    # this many degrees towards an approach from straight above (0: off; 60 measured in the model card).
+    reorient_deg: float = 0.0
 
 
 @dataclass
@@ -439,6 +442,9 @@ def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
         check_generator_name(scenario.grasp_generator.kind)
     except ValueError as exc:
         _fail(source, "grasp_generator.kind", str(exc))
+    if not 0 <= scenario.grasp_generator.reorient_deg <= 90:
+        _fail(source, "grasp_generator.reorient_deg",
+              f"expected 0 .. 90 degrees, got {scenario.grasp_generator.reorient_deg}")
     if scenario.grasp_generator.forward_passes < 1:
         _fail(source, "grasp_generator.forward_passes",
               f"expected an integer >= 1, got {scenario.grasp_generator.forward_passes}")

@@ -117,7 +117,8 @@ def make_grasp_generator(config: GraspGeneratorConfig, kind: str | None = None):
                                                            region_edge=tuple(config.region_edge),
                                                            refine_widths=config.refine_widths,
                                                            cloud_check=config.cloud_check,
-                                                           top_down_weight=config.top_down_weight)
+                                                           top_down_weight=config.top_down_weight,
+                                                           reorient=np.radians(config.reorient_deg))
         return functools.partial(network.predict, local_regions=config.local_regions)
     module_name, name = kind.split(":")
     try:

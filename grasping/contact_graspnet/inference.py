@@ -13,7 +13,10 @@ rules out (:func:`grasping.verify.check_grasps`: hand boxes not clear of it at t
 fully open; the contact's observed surface outside the friction cone): each failed check multiplies the
 score by ``CHECK_PENALTY``, so they stay available after the grasps that pass. Given the direction ``up_C``
 (against gravity, in C), a third step prefers grasps from above as the antipodal baseline does: each score
-is multiplied by (1 + w max(0, <approach, -up>)) / (1 + w), w = ``top_down_weight``.
+is multiplied by (1 + w max(0, <approach, -up>)) / (1 + w), w = ``top_down_weight``. With ``reorient`` > 0
+(and ``up_C``), each selected grasp also gets a copy turned about its closing axis through its pad centre
+towards an approach from above (:func:`tilted_towards`), before the checks: the same finger line, reached
+from above, where the network's approach along the camera's view direction is out of the arm's reach.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from grasping import gripper
 from grasping.cloud import checked_cloud, unit_vector
 from grasping.contact_graspnet import ops
 from grasping.contact_graspnet import representation as rep
@@ -60,13 +64,16 @@ class ContactGraspNetGenerator:
     ``top_down_weight``: w of the top-down preference (module docstring), applied when ``predict`` is
     given ``up_C``; 0 turns it off. On a validation split of held-out scenes, w = 2 raised the top-1
     analytic success from 54.8 % to 57.7 % (w = 0.5-1: 57.2 %, w = 4: 57.7 %); see the model card.
+
+    ``reorient``: the largest turn (rad, <= pi/2) of the copies made towards an approach from above
+    (module docstring); 0 makes none.
     """
 
     def __init__(self, model: ContactGraspNet, device: str | torch.device = "cpu", score_threshold: float = 0.23,
                  fallback_threshold: float = 0.19, max_grasps: int = 150, min_grasps: int = 5,
                  min_points: int = 50, precision: str = "auto", forward_passes: int = 1,
                  region_edge: tuple[float, float] = (0.3, 0.6), refine_widths: bool = True,
-                 cloud_check: bool = True, top_down_weight: float = 2.0):
+                 cloud_check: bool = True, top_down_weight: float = 2.0, reorient: float = 0.0):
         if not 0.0 <= fallback_threshold <= score_threshold <= 1.0:
             raise ValueError("need 0 <= fallback_threshold <= score_threshold <= 1, got "
                              f"{fallback_threshold} and {score_threshold}")
@@ -78,6 +85,8 @@ class ContactGraspNetGenerator:
             raise ValueError(f"forward_passes must be >= 1, got {forward_passes}")
         if not top_down_weight >= 0:
             raise ValueError(f"top_down_weight must be >= 0, got {top_down_weight}")
+        if not 0 <= reorient <= np.pi / 2:
+            raise ValueError(f"reorient must be in [0, pi/2] rad, got {reorient}")
         if precision not in ("auto", "float32", "bfloat16"):
             raise ValueError(f"precision must be 'auto', 'float32' or 'bfloat16', got {precision!r}")
         self.device = torch.device(device)
@@ -95,6 +104,7 @@ class ContactGraspNetGenerator:
         self.refine_widths = bool(refine_widths)
         self.cloud_check = bool(cloud_check)
         self.top_down_weight = float(top_down_weight)
+        self.reorient = float(reorient)
 
     @classmethod
     def from_checkpoint(cls, path: str | Path | None = None, device: str | torch.device = "cpu",
@@ -139,6 +149,8 @@ class ContactGraspNetGenerator:
         grasps = GraspSet.concatenate([self.select(cand, s) for s in np.unique(cand.segment_ids)])
         if self.refine_widths:
             grasps = refine_widths(grasps, points, segs)
+        if up is not None and self.reorient > 0 and len(grasps):
+            grasps = GraspSet.concatenate([grasps, tilted_towards(grasps, -up, self.reorient)])
         if self.cloud_check and len(grasps):
             checks = check_grasps(grasps, points)
             failed = (~checks.clear).astype(int) + (~checks.friction).astype(int)
@@ -203,6 +215,27 @@ class ContactGraspNetGenerator:
             contacts = torch.from_numpy(grasps.contacts[idx])[None]
             idx = idx[ops.fps_torch(contacts, self.max_grasps)[0].numpy()]
         return grasps.select(idx)
+
+
+def tilted_towards(grasps: GraspSet, direction: np.ndarray, max_angle: float) -> GraspSet:
+    """Each grasp turned about its closing axis (y_G) through its pad centre, by at most ``max_angle`` rad,
+    so that its approach (z_G) comes as close as it can to the unit ``direction``: the fingers close on
+    the same line, from another side. Widths, scores, contacts and segments are kept."""
+    X = grasps.X.copy()
+    b, a = X[:, :3, 1], X[:, :3, 2]
+    target = direction[None] - (b @ direction)[:, None] * b            # direction in the plane normal to b
+    norm = np.linalg.norm(target, axis=1)
+    target = np.where(norm[:, None] > 1e-9, target / np.maximum(norm, 1e-9)[:, None], a)
+    angle = np.arctan2(np.einsum("ni,ni->n", np.cross(a, target), b), np.einsum("ni,ni->n", a, target))
+    angle = np.clip(angle, -max_angle, max_angle)
+    c, s = np.cos(angle)[:, None], np.sin(angle)[:, None]
+    x = X[:, :3, 0]
+    pad_centre = X[:, :3, 3] + gripper.BASELINE_DEPTH * a
+    a_new = c * a + s * np.cross(b, a)                                 # Rodrigues about b (a is normal to b)
+    x_new = c * x + s * np.cross(b, x)
+    X[:, :3, 0], X[:, :3, 2] = x_new, a_new
+    X[:, :3, 3] = pad_centre - gripper.BASELINE_DEPTH * a_new
+    return GraspSet(X, grasps.widths, grasps.scores, grasps.contacts, grasps.segment_ids, grasps.frame)
 
 
 def _has_amx() -> bool:

@@ -5,7 +5,14 @@ import pytest
 import torch
 
 from grasping.contact_graspnet import checkpoint
-from grasping.contact_graspnet.inference import CHECK_PENALTY, ContactGraspNetGenerator, local_region_mask
+from grasping import gripper
+from grasping.contact_graspnet.inference import (
+    CHECK_PENALTY,
+    ContactGraspNetGenerator,
+    local_region_mask,
+    tilted_towards,
+)
+from grasping.types import GraspSet
 from grasping.contact_graspnet.model import ContactGraspNet
 from grasping.verify import check_grasps
 
@@ -227,3 +234,41 @@ def test_top_down_preference_given_the_upward_direction(scene_cloud):
             gen.predict(scene_cloud.points_C, segs, up_C=bad)
     with pytest.raises(ValueError, match="top_down_weight must be >= 0, got -1"):
         ContactGraspNetGenerator(net, top_down_weight=-1.0)
+
+
+def test_tilted_towards_turns_about_the_closing_axis_through_the_pads():
+    side = np.eye(4)
+    side[:3, :3] = np.column_stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])  # approach +x
+    side[:3, 3] = [0.5, 0.0, 0.2]
+    upright = np.eye(4)
+    upright[:3, :3] = np.column_stack([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])  # closing along z
+    g = GraspSet(np.stack([side, upright]), [0.03, 0.04], [0.5, 0.4], np.zeros((2, 3)), [0, 1], "W")
+    down = np.array([0.0, 0.0, -1.0])
+    for limit, approach in ((np.pi / 2, [0.0, 0.0, -1.0]), (np.radians(30), [np.cos(np.pi / 6), 0.0, -0.5])):
+        t = tilted_towards(g, down, limit)
+        np.testing.assert_allclose(t.X[0, :3, 2], approach, atol=1e-12)
+        np.testing.assert_allclose(t.X[:, :3, 1], g.X[:, :3, 1])                         # same closing axis
+        pads = lambda s: s.X[:, :3, 3] + gripper.BASELINE_DEPTH * s.X[:, :3, 2]  # noqa: E731
+        np.testing.assert_allclose(pads(t), pads(g), atol=1e-12)                          # same finger line
+        np.testing.assert_allclose(np.linalg.det(t.X[:, :3, :3]), 1.0)
+        np.testing.assert_allclose(t.X[1], upright)         # closing axis vertical: nothing to turn towards
+        assert t.widths.tolist() == g.widths.tolist() and t.scores.tolist() == g.scores.tolist()
+
+
+def test_reorient_adds_turned_copies(scene_cloud):
+    net = ContactGraspNet.from_checkpoint()
+    segs = scene_cloud.segments.copy()
+    segs[segs == 0] = -1
+    up_C = scene_cloud.X_WC[:3, :3].T @ [0.0, 0.0, 1.0]
+    plain = ContactGraspNetGenerator(net, cloud_check=False, top_down_weight=0.0).predict(
+        scene_cloud.points_C, segs, seed=2, up_C=up_C)
+    more = ContactGraspNetGenerator(net, cloud_check=False, top_down_weight=0.0, reorient=np.radians(45)).predict(
+        scene_cloud.points_C, segs, seed=2, up_C=up_C)
+    assert len(more) == 2 * len(plain)
+    expected = GraspSet.concatenate([plain, tilted_towards(plain, -up_C, np.radians(45))])
+    key = lambda s: sorted(map(tuple, np.round(s.X.reshape(len(s), -1), 9)))  # noqa: E731
+    assert key(more) == key(expected)
+    assert len(ContactGraspNetGenerator(net, reorient=1.0).predict(scene_cloud.points_C, segs, seed=2)) == \
+        len(ContactGraspNetGenerator(net).predict(scene_cloud.points_C, segs, seed=2))   # no up_C: no copies
+    with pytest.raises(ValueError, match=r"reorient must be in \[0, pi/2\] rad, got 2.0"):
+        ContactGraspNetGenerator(net, reorient=2.0)

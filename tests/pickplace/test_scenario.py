@@ -116,6 +116,7 @@ def test_wrong_mesh_suffix(tmp_path):
     ("cameras: [{config: {depth: true, z_near: 2.0, z_far: 1.0}}]\n", "cameras[0].config.z_near/z_far"),
     ("grasp_generator: {kind: magic}\n", "grasp_generator.kind: expected contact_graspnet, antipodal or an import path"),
     ("grasp_generator: {forward_passes: 0}\n", "grasp_generator.forward_passes: expected an integer >= 1, got 0"),
+    ("grasp_generator: {reorient_deg: 120}\n", "grasp_generator.reorient_deg: expected 0 .. 90 degrees, got 120"),
     ("grasp_generator: {max_grasps: 0}\n", "grasp_generator.max_grasps: expected an integer >= 1"),
     ("grasp_generator: {region_edge: [0.6, 0.3]}\n", "grasp_generator.region_edge: expected [min, max]"),
     ("plant_config: {time_step: 0.0}\n", "plant_config.time_step: expected a discrete plant"),
