@@ -36,6 +36,11 @@ def unit_vector(v, name: str) -> np.ndarray:
     return a / np.linalg.norm(a)
 
 
+def up_in_camera(R_WC) -> np.ndarray:
+    """World +z (against gravity) expressed in a camera frame C whose orientation in W is ``R_WC`` (3, 3)."""
+    return np.asarray(R_WC, dtype=np.float64).T @ np.array([0.0, 0.0, 1.0])
+
+
 def pca_normals(points: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
     """Unoriented unit normals (M, 3): the direction of least spread of each row of ``neighbours`` (M, k),
     indices into ``points`` (N, 3)."""

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from grasping import gripper
+from grasping.cloud import up_in_camera
 from grasping.data import raycast
 from grasping.data import scenes as S
 from grasping.data.annotate import (
@@ -163,7 +164,7 @@ def evaluate(generators: dict, data_dir: Path, n_scenes: int | None = None, view
             visible = [k for k in range(len(scene.object_ids)) if (segs == k).sum() >= MIN_SEGMENT_POINTS]
             for name, gen in generators.items():
                 t0 = time.perf_counter()
-                g = gen.predict(pts, segments=segs, seed=seed + si, up_C=X_WC[:3, :3].T @ [0.0, 0.0, 1.0])
+                g = gen.predict(pts, segments=segs, seed=seed + si, up_C=up_in_camera(X_WC[:3, :3]))
                 dt = time.perf_counter() - t0
                 X_WG = np.einsum("ij,njk->nik", X_WC, g.X) if len(g) else np.zeros((0, 4, 4))
                 lab = scene_labels(geo, X_WG, g.widths, margin=opening_margin, open_wide_retry=open_wide_retry)

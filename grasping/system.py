@@ -18,6 +18,7 @@ from pydrake.math import RigidTransform
 from pydrake.perception import PointCloud
 from pydrake.systems.framework import Context, LeafSystem
 
+from grasping.cloud import up_in_camera
 from grasping.types import GraspSet
 
 
@@ -50,6 +51,6 @@ class GraspGeneratorSystem(LeafSystem):
             if segments.shape != (len(points_C),):
                 raise ValueError(f"GraspGeneratorSystem: 'segments' has shape {segments.shape}, "
                                  f"the point cloud has {len(points_C)} points")
-        up_C = X_WC.rotation().inverse().multiply(np.array([0.0, 0.0, 1.0]))
-        grasps_C = self._generator.predict(points_C, segments, seed=self._seed, up_C=up_C, **self._options)
+        grasps_C = self._generator.predict(points_C, segments, seed=self._seed,
+                                           up_C=up_in_camera(X_WC.rotation().matrix()), **self._options)
         output.set_value(grasps_C.transformed(X_WC.GetAsMatrix4(), "W"))

@@ -29,6 +29,7 @@ from pydrake.perception import PointCloud
 from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.systems.sensors import ImageLabel16I
 
+from grasping.cloud import up_in_camera
 from grasping.types import GraspSet
 from pickplace.feasibility import SceneCloud, filter_grasps
 from pickplace.planner import concatenate, held_object_box, plan_joint_motion, plan_pick
@@ -270,8 +271,8 @@ class PickSequencer(LeafSystem):
             return self._finish(s, Cause.NOT_VISIBLE, t, q)
 
         t0 = time.perf_counter()
-        up_C = X_WC.rotation().inverse().multiply(np.array([0.0, 0.0, 1.0]))  # against gravity, in C
-        grasps_C: GraspSet = self._generate(points_C, segments=segments, seed=self._seed, up_C=up_C)
+        grasps_C: GraspSet = self._generate(points_C, segments=segments, seed=self._seed,
+                                            up_C=up_in_camera(X_WC.rotation().matrix()))
         grasps_C = grasps_C.select(grasps_C.segment_ids == 0)
         record.timings["generate"] = time.perf_counter() - t0
         record.grasps = len(grasps_C)

@@ -21,6 +21,7 @@ from above, where the network's approach along the camera's view direction is ou
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -154,13 +155,11 @@ class ContactGraspNetGenerator:
         if self.cloud_check and len(grasps):
             checks = check_grasps(grasps, points)
             failed = (~checks.clear).astype(int) + (~checks.friction).astype(int)
-            grasps = GraspSet(grasps.X, grasps.widths, grasps.scores * CHECK_PENALTY ** failed, grasps.contacts,
-                              grasps.segment_ids, grasps.frame)
+            grasps = dataclasses.replace(grasps, scores=grasps.scores * CHECK_PENALTY ** failed)
         if up is not None and self.top_down_weight > 0 and len(grasps):
             down = np.clip(-(grasps.X[:, :3, 2] @ up), 0.0, None)
             w = self.top_down_weight
-            grasps = GraspSet(grasps.X, grasps.widths, grasps.scores * (1 + w * down) / (1 + w), grasps.contacts,
-                              grasps.segment_ids, grasps.frame)
+            grasps = dataclasses.replace(grasps, scores=grasps.scores * (1 + w * down) / (1 + w))
         return grasps.sorted_by_score()
 
     def run_network(self, points: np.ndarray, seed: int) -> tuple[GraspSet, np.ndarray]:
@@ -235,7 +234,7 @@ def tilted_towards(grasps: GraspSet, direction: np.ndarray, max_angle: float) ->
     x_new = c * x + s * np.cross(b, x)
     X[:, :3, 0], X[:, :3, 2] = x_new, a_new
     X[:, :3, 3] = pad_centre - gripper.BASELINE_DEPTH * a_new
-    return GraspSet(X, grasps.widths, grasps.scores, grasps.contacts, grasps.segment_ids, grasps.frame)
+    return dataclasses.replace(grasps, X=X)
 
 
 def _has_amx() -> bool:
