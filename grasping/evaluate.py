@@ -125,7 +125,8 @@ def _labels_at(geo: SceneGeometry, X_WG: np.ndarray, openings: np.ndarray, mu: f
 
 
 def load_generators(checkpoint: str | None, device: str = "cpu", baseline: bool = True, forward_passes: int = 1,
-                    refine_widths: bool = True, cloud_check: bool = True, top_down_weight: float = 2.0) -> dict:
+                    refine_widths: bool = True, cloud_check: bool = True, top_down_weight: float = 2.0,
+                    reorient_deg: float = 60.0) -> dict:
     gens = {}
     if checkpoint:
         from grasping.contact_graspnet.inference import ContactGraspNetGenerator
@@ -134,7 +135,8 @@ def load_generators(checkpoint: str | None, device: str = "cpu", baseline: bool 
                                                                             forward_passes=forward_passes,
                                                                             refine_widths=refine_widths,
                                                                             cloud_check=cloud_check,
-                                                                            top_down_weight=top_down_weight)
+                                                                            top_down_weight=top_down_weight,
+                                                                            reorient=np.radians(reorient_deg))
     if baseline:
         from grasping.antipodal import AntipodalGenerator
 
@@ -312,6 +314,9 @@ def main(argv: list[str] | None = None) -> int:
                         "down, grasping.verify)")
     p.add_argument("--top-down-weight", type=float, default=2.0,
                    help="Contact-GraspNet's preference for grasps from above (0: off); default %(default)s")
+    p.add_argument("--reorient-deg", type=float, default=60.0,
+                   help="Contact-GraspNet's copies of each grasp turned towards an approach from above, "
+                        "up to this angle (0: none); default %(default)s")
     p.add_argument("--cache", default=str(S.DEFAULT_CACHE), help="annotation cache (imported meshes live there)")
     p.add_argument("--threads", type=int, default=0)
     a = p.parse_args(argv)
@@ -324,8 +329,10 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit("refusing to evaluate on a training-split dataset")
     if a.forward_passes < 1:
         raise SystemExit(f"--forward-passes must be >= 1, got {a.forward_passes}")
+    if not 0 <= a.reorient_deg <= 90:
+        raise SystemExit(f"--reorient-deg must be in 0 .. 90 degrees, got {a.reorient_deg}")
     gens = load_generators(a.checkpoint, a.device, not a.no_baseline, a.forward_passes, not a.no_refine_widths,
-                           not a.no_cloud_check, a.top_down_weight)
+                           not a.no_cloud_check, a.top_down_weight, a.reorient_deg)
     if not gens:
         raise SystemExit("nothing to evaluate: give --checkpoint and/or keep the baseline")
     if a.opening_margin < 0:
@@ -341,6 +348,7 @@ def main(argv: list[str] | None = None) -> int:
                                                   "refine_widths": not a.no_refine_widths,
                                                   "cloud_check": not a.no_cloud_check,
                                                   "top_down_weight": a.top_down_weight,
+                                                  "reorient_deg": a.reorient_deg,
                                                   "open_wide_retry": not a.no_open_wide_retry,
                                                   "generators": summary}, indent=1))
     (out / "records.json").write_text(json.dumps(records))

@@ -173,8 +173,8 @@ class GraspGeneratorConfig:
     # antipodal baseline does (0: off).
     top_down_weight: float = 2.0
     # Contact-GraspNet: add to each grasp a copy turned about its closing axis (same finger line) by up to
-    # this many degrees towards an approach from straight above (0: off; 60 measured in the model card).
-    reorient_deg: float = 0.0
+    # this many degrees towards an approach from straight above (0: off; the model card measures 60).
+    reorient_deg: float = 60.0
 
 
 @dataclass

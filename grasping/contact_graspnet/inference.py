@@ -14,7 +14,7 @@ fully open; the contact's observed surface outside the friction cone): each fail
 score by ``CHECK_PENALTY``, so they stay available after the grasps that pass. Given the direction ``up_C``
 (against gravity, in C), a third step prefers grasps from above as the antipodal baseline does: each score
 is multiplied by (1 + w max(0, <approach, -up>)) / (1 + w), w = ``top_down_weight``. With ``reorient`` > 0
-(and ``up_C``), each selected grasp also gets a copy turned about its closing axis through its pad centre
+(default 60 deg) and ``up_C``, each selected grasp also gets a copy turned about its closing axis through its pad centre
 towards an approach from above (:func:`tilted_towards`), before the checks: the same finger line, reached
 from above, where the network's approach along the camera's view direction is out of the arm's reach.
 """
@@ -67,14 +67,17 @@ class ContactGraspNetGenerator:
     analytic success from 54.8 % to 57.7 % (w = 0.5-1: 57.2 %, w = 4: 57.7 %); see the model card.
 
     ``reorient``: the largest turn (rad, <= pi/2) of the copies made towards an approach from above
-    (module docstring); 0 makes none.
+    (module docstring), applied when ``predict`` is given ``up_C``; 0 makes none. At 60 deg (the default)
+    the held-out top-10 analytic success rose from 53.2 % to 56.9 % and coverage from 41.6 % to 44.9 %,
+    and the experiment's success rate from 64.7 % to 72.5 %; see the model card.
     """
 
     def __init__(self, model: ContactGraspNet, device: str | torch.device = "cpu", score_threshold: float = 0.23,
                  fallback_threshold: float = 0.19, max_grasps: int = 150, min_grasps: int = 5,
                  min_points: int = 50, precision: str = "auto", forward_passes: int = 1,
                  region_edge: tuple[float, float] = (0.3, 0.6), refine_widths: bool = True,
-                 cloud_check: bool = True, top_down_weight: float = 2.0, reorient: float = 0.0):
+                 cloud_check: bool = True, top_down_weight: float = 2.0,
+                 reorient: float = float(np.radians(60.0))):
         if not 0.0 <= fallback_threshold <= score_threshold <= 1.0:
             raise ValueError("need 0 <= fallback_threshold <= score_threshold <= 1, got "
                              f"{fallback_threshold} and {score_threshold}")

@@ -215,7 +215,7 @@ def test_top_down_preference_given_the_upward_direction(scene_cloud):
     plain = ContactGraspNetGenerator(net, top_down_weight=0.0).predict(scene_cloud.points_C, segs, seed=2)
     up_C = scene_cloud.X_WC[:3, :3].T @ [0.0, 0.0, 1.0]
     for w in (2.0, 5.0):
-        gen = ContactGraspNetGenerator(net, top_down_weight=w)
+        gen = ContactGraspNetGenerator(net, top_down_weight=w, reorient=0.0)
         np.testing.assert_allclose(gen.predict(scene_cloud.points_C, segs, seed=2).scores, plain.scores)  # no up
         ranked = gen.predict(scene_cloud.points_C, segs, seed=2, up_C=3.0 * up_C)  # any length
         down = np.clip(-(plain.X[:, :3, 2] @ up_C), 0.0, None)
@@ -226,7 +226,7 @@ def test_top_down_preference_given_the_upward_direction(scene_cloud):
         np.testing.assert_allclose(ranked.scores, expected[order])
         np.testing.assert_allclose(ranked.X, plain.X[order])
     # grasps from above move up the ranking
-    top = ContactGraspNetGenerator(net).predict(scene_cloud.points_C, segs, seed=2, up_C=up_C)
+    top = ContactGraspNetGenerator(net, reorient=0.0).predict(scene_cloud.points_C, segs, seed=2, up_C=up_C)
     assert -(top.X[:10, :3, 2] @ up_C).mean() > -(plain.X[:10, :3, 2] @ up_C).mean()
     gen = ContactGraspNetGenerator(net)
     for bad in ([0.0, 0.0, 0.0], [0.0, 1.0], [np.nan, 0.0, 1.0]):
@@ -260,7 +260,7 @@ def test_reorient_adds_turned_copies(scene_cloud):
     segs = scene_cloud.segments.copy()
     segs[segs == 0] = -1
     up_C = scene_cloud.X_WC[:3, :3].T @ [0.0, 0.0, 1.0]
-    plain = ContactGraspNetGenerator(net, cloud_check=False, top_down_weight=0.0).predict(
+    plain = ContactGraspNetGenerator(net, cloud_check=False, top_down_weight=0.0, reorient=0.0).predict(
         scene_cloud.points_C, segs, seed=2, up_C=up_C)
     more = ContactGraspNetGenerator(net, cloud_check=False, top_down_weight=0.0, reorient=np.radians(45)).predict(
         scene_cloud.points_C, segs, seed=2, up_C=up_C)
@@ -270,5 +270,6 @@ def test_reorient_adds_turned_copies(scene_cloud):
     assert key(more) == key(expected)
     assert len(ContactGraspNetGenerator(net, reorient=1.0).predict(scene_cloud.points_C, segs, seed=2)) == \
         len(ContactGraspNetGenerator(net).predict(scene_cloud.points_C, segs, seed=2))   # no up_C: no copies
+    assert ContactGraspNetGenerator(net).reorient == pytest.approx(np.radians(60))      # the default
     with pytest.raises(ValueError, match=r"reorient must be in \[0, pi/2\] rad, got 2.0"):
         ContactGraspNetGenerator(net, reorient=2.0)
