@@ -126,7 +126,7 @@ def _labels_at(geo: SceneGeometry, X_WG: np.ndarray, openings: np.ndarray, mu: f
 
 def load_generators(checkpoint: str | None, device: str = "cpu", baseline: bool = True, forward_passes: int = 1,
                     refine_widths: bool = True, cloud_check: bool = True, top_down_weight: float = 2.0,
-                    reorient_deg: float = 60.0) -> dict:
+                    reorient_deg: float = 60.0, keep_best: int = 20, seat_depth: float = 0.015) -> dict:
     gens = {}
     if checkpoint:
         from grasping.contact_graspnet.inference import ContactGraspNetGenerator
@@ -136,7 +136,9 @@ def load_generators(checkpoint: str | None, device: str = "cpu", baseline: bool 
                                                                             refine_widths=refine_widths,
                                                                             cloud_check=cloud_check,
                                                                             top_down_weight=top_down_weight,
-                                                                            reorient=np.radians(reorient_deg))
+                                                                            reorient=np.radians(reorient_deg),
+                                                                            keep_best=keep_best,
+                                                                            seat_depth=seat_depth)
     if baseline:
         from grasping.antipodal import AntipodalGenerator
 
@@ -317,6 +319,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--reorient-deg", type=float, default=60.0,
                    help="Contact-GraspNet's copies of each grasp turned towards an approach from above, "
                         "up to this angle (0: none); default %(default)s")
+    p.add_argument("--keep-best", type=int, default=20,
+                   help="an object with fewer than 5 Contact-GraspNet grasps above the fallback threshold keeps "
+                        "this many of its best contacts whatever their score; default %(default)s")
+    p.add_argument("--seat-depth", type=float, default=0.015,
+                   help="slide a Contact-GraspNet grasp along its approach until its pads reach this far (m) "
+                        "past its object's nearest seen point between the fingers (0: off); default %(default)s")
     p.add_argument("--cache", default=str(S.DEFAULT_CACHE), help="annotation cache (imported meshes live there)")
     p.add_argument("--threads", type=int, default=0)
     a = p.parse_args(argv)
@@ -331,8 +339,12 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"--forward-passes must be >= 1, got {a.forward_passes}")
     if not 0 <= a.reorient_deg <= 90:
         raise SystemExit(f"--reorient-deg must be in 0 .. 90 degrees, got {a.reorient_deg}")
+    if not 0 <= a.seat_depth <= 0.05:
+        raise SystemExit(f"--seat-depth must be in 0 .. 0.05 m, got {a.seat_depth}")
+    if a.keep_best < 0:
+        raise SystemExit(f"--keep-best must be >= 0, got {a.keep_best}")
     gens = load_generators(a.checkpoint, a.device, not a.no_baseline, a.forward_passes, not a.no_refine_widths,
-                           not a.no_cloud_check, a.top_down_weight, a.reorient_deg)
+                           not a.no_cloud_check, a.top_down_weight, a.reorient_deg, a.keep_best, a.seat_depth)
     if not gens:
         raise SystemExit("nothing to evaluate: give --checkpoint and/or keep the baseline")
     if a.opening_margin < 0:
@@ -348,7 +360,8 @@ def main(argv: list[str] | None = None) -> int:
                                                   "refine_widths": not a.no_refine_widths,
                                                   "cloud_check": not a.no_cloud_check,
                                                   "top_down_weight": a.top_down_weight,
-                                                  "reorient_deg": a.reorient_deg,
+                                                  "reorient_deg": a.reorient_deg, "keep_best": a.keep_best,
+                                                  "seat_depth": a.seat_depth,
                                                   "open_wide_retry": not a.no_open_wide_retry,
                                                   "generators": summary}, indent=1))
     (out / "records.json").write_text(json.dumps(records))

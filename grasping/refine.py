@@ -12,6 +12,12 @@ of the fully open hand (the filter's and the evaluation's open-wide retry takes 
 MAX_GRASP_WIDTH keeps its pose and width. (Widening every grasp to its extent made wide openings of
 good rim and pinch grasps and lost picks.) Only translation along G's y changes: the approach, the
 depth and the contact stay the network's.
+
+A contact on an edge (the rim of a can seen from above) puts the pad centres on that edge, with half of
+each pad beyond the object: the fingers close on the corner and slip off. :func:`seat_grasps` slides
+such a grasp along its approach until the observed points of its object between the fingers reach at
+least ``seat`` past the nearest of them, by at most ``max_slide``, where the hand stays clear of the
+cloud (:func:`grasping.verify.check_grasps`).
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ from scipy.spatial import cKDTree
 
 from grasping import gripper
 from grasping.types import GraspSet
+from grasping.verify import check_grasps
 
 FINGER_HALF_DEPTH = 0.0105
 """[m] half of the finger body's extent along x of G (the pads are 0.009)."""
@@ -93,3 +100,60 @@ def _cluster(y: np.ndarray, start: float, max_gap: float) -> tuple[float, float]
             break
         lo = min(lo, v)
     return lo, hi
+
+
+def seat_grasps(grasps: GraspSet, points: np.ndarray, segments: np.ndarray | None = None, seat: float = 0.015,
+                max_slide: float = 0.02, tries: int = 3) -> GraspSet:
+    """``grasps`` slid along their approach (z of G) so that their pad centres lie at least ``seat`` (m)
+    beyond the nearest observed point of their object between the fingers (|x| <= FINGER_HALF_DEPTH,
+    |y| <= width / 2 + 5 mm, from the palm to the pad tips), by at most ``max_slide`` (m).
+
+    ``points`` (N, 3) in the grasps' frame; with ``segments`` (N,) a grasp looks only at its own segment
+    (as :func:`refine_widths`). The slide is tried at full length, then in ``tries`` equal steps shorter;
+    the longest at which the hand is clear of ``points`` (:func:`grasping.verify.check_grasps`) is kept,
+    none if it is clear at none. Widths, scores, contacts, rotations and order are unchanged.
+    """
+    if seat < 0 or max_slide < 0 or tries < 1:
+        raise ValueError(f"need seat >= 0, max_slide >= 0 and tries >= 1, got {seat}, {max_slide}, {tries}")
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(grasps) == 0 or len(points) == 0 or max_slide == 0:
+        return grasps
+    if segments is not None:
+        segments = np.asarray(segments).reshape(-1)
+        if len(segments) != len(points):
+            raise ValueError(f"segments: expected {len(points)} labels, got {len(segments)}")
+    need = np.zeros(len(grasps))
+    trees: dict[int, tuple[cKDTree, np.ndarray]] = {}
+    radius = float(np.hypot(gripper.MAX_OPENING / 2 + 0.005 + FINGER_HALF_DEPTH, FINGER_Z[1]))
+    for i in range(len(grasps)):
+        s = int(grasps.segment_ids[i]) if segments is not None else -1
+        if s not in trees:
+            P = points if s < 0 else points[segments == s]
+            trees[s] = (cKDTree(P), P)
+        tree, P = trees[s]
+        if len(P) == 0:
+            continue
+        R, t = grasps.X[i, :3, :3], grasps.X[i, :3, 3]
+        idx = tree.query_ball_point(t + FINGER_Z[1] / 2 * R[:, 2], radius)
+        if not idx:
+            continue
+        p_G = (P[idx] - t) @ R
+        between = ((np.abs(p_G[:, 0]) <= FINGER_HALF_DEPTH) & (np.abs(p_G[:, 1]) <= grasps.widths[i] / 2 + 0.005)
+                   & (p_G[:, 2] >= 0.0) & (p_G[:, 2] <= FINGER_Z[1]))
+        if between.any():
+            need[i] = p_G[between, 2].min() - (gripper.BASELINE_DEPTH - seat)
+    slide = np.clip(need, 0.0, max_slide)
+    X = grasps.X.copy()
+    todo = slide > 0
+    for k in range(tries, 0, -1):
+        if not todo.any():
+            break
+        idx = np.flatnonzero(todo)
+        moved = X[idx].copy()
+        moved[:, :3, 3] += (slide[idx] * k / tries)[:, None] * moved[:, :3, 2]
+        trial = GraspSet(moved, grasps.widths[idx], grasps.scores[idx], grasps.contacts[idx],
+                         grasps.segment_ids[idx], grasps.frame)
+        clear = check_grasps(trial, points).clear
+        X[idx[clear]] = moved[clear]
+        todo[idx[clear]] = False
+    return GraspSet(X, grasps.widths, grasps.scores, grasps.contacts, grasps.segment_ids, grasps.frame)

@@ -153,6 +153,9 @@ class GraspGeneratorConfig:
     # Contact-GraspNet: a target with fewer than 5 grasps above score_threshold keeps those above this
     # one (the paper's 0.19; lower gives the filter more candidates on a target the network is unsure of).
     fallback_threshold: float = 0.19
+    # Contact-GraspNet: a target with fewer than 5 grasps even above fallback_threshold keeps this many of
+    # its best contacts whatever their score (0: only those above it, as the paper).
+    keep_best: int = 20
     max_grasps: int = 150
     # Contact-GraspNet on local regions around the target (the paper's robot setting) or on the whole
     # cloud; the shipped CPU-trained network saw whole scenes only and does better on them in the pick
@@ -175,6 +178,9 @@ class GraspGeneratorConfig:
     # Contact-GraspNet: add to each grasp a copy turned about its closing axis (same finger line) by up to
     # this many degrees towards an approach from straight above (0: off; the model card measures 60).
     reorient_deg: float = 60.0
+    # Contact-GraspNet: [m] slide a grasp along its approach (up to 2 cm, the hand clear of the cloud) until
+    # its pads reach this far past the nearest seen point of the target between the fingers (0: off).
+    seat_depth: float = 0.015
 
 
 @dataclass
@@ -445,6 +451,12 @@ def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
     if not 0 <= scenario.grasp_generator.reorient_deg <= 90:
         _fail(source, "grasp_generator.reorient_deg",
               f"expected 0 .. 90 degrees, got {scenario.grasp_generator.reorient_deg}")
+    if not 0 <= scenario.grasp_generator.seat_depth <= 0.05:
+        _fail(source, "grasp_generator.seat_depth",
+              f"expected 0 .. 0.05 m, got {scenario.grasp_generator.seat_depth}")
+    if scenario.grasp_generator.keep_best < 0:
+        _fail(source, "grasp_generator.keep_best",
+              f"expected an integer >= 0, got {scenario.grasp_generator.keep_best}")
     if scenario.grasp_generator.forward_passes < 1:
         _fail(source, "grasp_generator.forward_passes",
               f"expected an integer >= 1, got {scenario.grasp_generator.forward_passes}")

@@ -113,13 +113,15 @@ def make_grasp_generator(config: GraspGeneratorConfig, kind: str | None = None):
         network = ContactGraspNetGenerator.from_checkpoint(config.checkpoint or None,
                                                            score_threshold=config.score_threshold,
                                                            fallback_threshold=config.fallback_threshold,
+                                                           keep_best=config.keep_best,
                                                            max_grasps=config.max_grasps,
                                                            forward_passes=config.forward_passes,
                                                            region_edge=tuple(config.region_edge),
                                                            refine_widths=config.refine_widths,
                                                            cloud_check=config.cloud_check,
                                                            top_down_weight=config.top_down_weight,
-                                                           reorient=np.radians(config.reorient_deg))
+                                                           reorient=np.radians(config.reorient_deg),
+                                                           seat_depth=config.seat_depth)
         return functools.partial(network.predict, local_regions=config.local_regions)
     module_name, name = kind.split(":")
     try:

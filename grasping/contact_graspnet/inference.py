@@ -5,8 +5,10 @@ Pipeline (paper, Sec. IV-A): drop non-finite points, optionally crop a local reg
 network's point count, centre at the mean, run the network in eval mode, rebuild 6-DoF grasps. With
 segments, a grasp belongs to the segment of its contact point, and grasps on no segment (id < 0) are
 dropped. Then the paper's selection: contacts with score > 0.23 (0.19 for a segment with fewer than
-``min_grasps``), farthest-point-sampled down to at most 150 per segment (or per scene). Two steps not in
-the paper follow, both on by default: ``refine_widths`` widens and re-centres along its closing axis a
+``min_grasps``), farthest-point-sampled down to at most 150 per segment (or per scene); a segment with
+fewer than ``min_grasps`` even then keeps its ``keep_best`` (20) best contacts whatever their score (not
+in the paper: the filter downstream gets candidates on an object the network is unsure of). Steps not
+in the paper follow, all on by default: ``refine_widths`` widens and re-centres along its closing axis a
 grasp whose object's observed points would stay inside a finger even with the hand fully open
 (:func:`grasping.refine.refine_widths`), and ``cloud_check`` ranks down the grasps that the observed cloud
 rules out (:func:`grasping.verify.check_grasps`: hand boxes not clear of it at the commanded opening nor
@@ -14,9 +16,13 @@ fully open; the contact's observed surface outside the friction cone): each fail
 score by ``CHECK_PENALTY``, so they stay available after the grasps that pass. Given the direction ``up_C``
 (against gravity, in C), a third step prefers grasps from above as the antipodal baseline does: each score
 is multiplied by (1 + w max(0, <approach, -up>)) / (1 + w), w = ``top_down_weight``. With ``reorient`` > 0
-(default 60 deg) and ``up_C``, each selected grasp also gets a copy turned about its closing axis through its pad centre
-towards an approach from above (:func:`tilted_towards`), before the checks: the same finger line, reached
-from above, where the network's approach along the camera's view direction is out of the arm's reach.
+(default 60 deg) and ``up_C``, each selected grasp also gets a copy turned about its closing axis through
+its pad centre towards an approach from above (:func:`tilted_towards`), before the checks: the same
+finger line, reached from above, where the network's approach along the camera's view direction is out
+of the arm's reach.
+With ``seat_depth`` > 0 (default 15 mm), a grasp whose pads would sit on the edge of its object (the rim
+of a can seen from above) slides along its approach until they reach that far past it, where the hand
+stays clear of the cloud (:func:`grasping.refine.seat_grasps`), before the checks.
 """
 
 from __future__ import annotations
@@ -32,7 +38,7 @@ from grasping.cloud import checked_cloud, unit_vector
 from grasping.contact_graspnet import ops
 from grasping.contact_graspnet import representation as rep
 from grasping.contact_graspnet.model import ContactGraspNet
-from grasping.refine import refine_widths
+from grasping.refine import refine_widths, seat_grasps
 from grasping.types import GraspSet
 from grasping.verify import check_grasps
 
@@ -66,6 +72,17 @@ class ContactGraspNetGenerator:
     given ``up_C``; 0 turns it off. On a validation split of held-out scenes, w = 2 raised the top-1
     analytic success from 54.8 % to 57.7 % (w = 0.5-1: 57.2 %, w = 4: 57.7 %); see the model card.
 
+    ``keep_best``: how many of its best contacts, whatever their score, a segment (or a scene without
+    segments) keeps when fewer than ``min_grasps`` pass ``fallback_threshold``; 0 keeps only those (the
+    paper).
+
+    ``seat_depth`` and ``keep_best`` were chosen on replays of the pick experiment's first attempts (15 mm
+    and 20: 41 picks of 51 against 35 without; 25 mm: 40); see the model card.
+
+    ``seat_depth``: slide a grasp along its approach (by up to 2 cm, where the hand stays clear of the
+    cloud) until its pads reach this far (m) past the nearest observed point of its object between the
+    fingers (:func:`grasping.refine.seat_grasps`); 0 keeps the network's depth.
+
     ``reorient``: the largest turn (rad, <= pi/2) of the copies made towards an approach from above
     (module docstring), applied when ``predict`` is given ``up_C``; 0 makes none. At 60 deg (the default)
     the held-out top-10 analytic success rose from 53.2 % to 56.9 % and coverage from 41.6 % to 44.9 %,
@@ -77,18 +94,21 @@ class ContactGraspNetGenerator:
                  min_points: int = 50, precision: str = "auto", forward_passes: int = 1,
                  region_edge: tuple[float, float] = (0.3, 0.6), refine_widths: bool = True,
                  cloud_check: bool = True, top_down_weight: float = 2.0,
-                 reorient: float = float(np.radians(60.0))):
+                 reorient: float = float(np.radians(60.0)), keep_best: int = 20, seat_depth: float = 0.015):
         if not 0.0 <= fallback_threshold <= score_threshold <= 1.0:
             raise ValueError("need 0 <= fallback_threshold <= score_threshold <= 1, got "
                              f"{fallback_threshold} and {score_threshold}")
-        if max_grasps < 1 or min_grasps < 0 or min_points < 1:
-            raise ValueError("max_grasps and min_points must be >= 1 and min_grasps >= 0")
+        if max_grasps < 1 or min_grasps < 0 or min_points < 1 or keep_best < 0:
+            raise ValueError("max_grasps and min_points must be >= 1, min_grasps and keep_best >= 0, got "
+                             f"{max_grasps}, {min_points}, {min_grasps}, {keep_best}")
         if not 0 < region_edge[0] <= region_edge[1]:
             raise ValueError(f"region_edge must be (min, max) with 0 < min <= max [m], got {region_edge}")
         if forward_passes < 1:
             raise ValueError(f"forward_passes must be >= 1, got {forward_passes}")
         if not top_down_weight >= 0:
             raise ValueError(f"top_down_weight must be >= 0, got {top_down_weight}")
+        if not 0 <= seat_depth <= 0.05:
+            raise ValueError(f"seat_depth must be in [0, 0.05] m, got {seat_depth}")
         if not 0 <= reorient <= np.pi / 2:
             raise ValueError(f"reorient must be in [0, pi/2] rad, got {reorient}")
         if precision not in ("auto", "float32", "bfloat16"):
@@ -109,6 +129,8 @@ class ContactGraspNetGenerator:
         self.cloud_check = bool(cloud_check)
         self.top_down_weight = float(top_down_weight)
         self.reorient = float(reorient)
+        self.keep_best = int(keep_best)
+        self.seat_depth = float(seat_depth)
 
     @classmethod
     def from_checkpoint(cls, path: str | Path | None = None, device: str | torch.device = "cpu",
@@ -155,6 +177,8 @@ class ContactGraspNetGenerator:
             grasps = refine_widths(grasps, points, segs)
         if up is not None and self.reorient > 0 and len(grasps):
             grasps = GraspSet.concatenate([grasps, tilted_towards(grasps, -up, self.reorient)])
+        if self.seat_depth > 0:
+            grasps = seat_grasps(grasps, points, segs, seat=self.seat_depth)
         if self.cloud_check and len(grasps):
             checks = check_grasps(grasps, points)
             failed = (~checks.clear).astype(int) + (~checks.friction).astype(int)
@@ -196,8 +220,9 @@ class ContactGraspNetGenerator:
 
     def candidates(self, grasps: GraspSet, on_segment: np.ndarray, segmented: bool, frame: str) -> GraspSet:
         """Raw predictions that selection may keep, labelled with ``on_segment`` (the segment of each contact),
-        in ``frame``: score above the fallback threshold and, if ``segmented``, contact on a segment (>= 0)."""
-        keep = grasps.scores > self.fallback_threshold
+        in ``frame``: score above the fallback threshold (any, with ``keep_best``) and, if ``segmented``,
+        contact on a segment (>= 0)."""
+        keep = grasps.scores > (self.fallback_threshold if self.keep_best == 0 else -1.0)
         if segmented:
             keep &= on_segment >= 0
         chosen = grasps.select(keep)
@@ -205,13 +230,17 @@ class ContactGraspNetGenerator:
 
     def select(self, grasps: GraspSet, segment: int) -> GraspSet:
         """The paper's selection among the candidates of ``segment`` (-1: no segments): score above the
-        threshold (the fallback one if fewer than min_grasps), farthest-point-sampled to max_grasps
-        starting from the best."""
+        threshold (the fallback one if fewer than min_grasps; else the keep_best best),
+        farthest-point-sampled to max_grasps starting from the best."""
         member = grasps.segment_ids == segment
         keep = member & (grasps.scores > self.score_threshold)
         if keep.sum() < self.min_grasps:
             keep = member & (grasps.scores > self.fallback_threshold)
         idx = np.flatnonzero(keep)
+        if len(idx) < self.min_grasps and self.keep_best > 0:
+            n = max(self.keep_best, len(idx))
+            idx = np.flatnonzero(member)
+            idx = idx[np.argsort(-grasps.scores[idx], kind="stable")][:n]
         idx = idx[np.argsort(-grasps.scores[idx], kind="stable")]
         if len(idx) > self.max_grasps:
             contacts = torch.from_numpy(grasps.contacts[idx])[None]

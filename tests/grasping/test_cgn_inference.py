@@ -25,8 +25,9 @@ def net(small_config, randomise_batch_norm):
 
 
 def _gen(net, **kwargs):
-    """A generator whose selection acts on the raw predictions (a random network fails the cloud checks)."""
-    return ContactGraspNetGenerator(net, cloud_check=False, **kwargs)
+    """A generator whose selection acts on the raw predictions (a random network fails the cloud checks),
+    at the network's own depth."""
+    return ContactGraspNetGenerator(net, cloud_check=False, **{"seat_depth": 0.0, **kwargs})
 
 
 def _constant_scores(model, p):
@@ -101,7 +102,8 @@ def test_thresholds_fallback_and_farthest_point_selection(net, scene_cloud):
     assert len(gen.predict(scene_cloud.points_C)) == 150
     assert len(_gen(net, min_grasps=0).predict(scene_cloud.points_C)) == 0
     _constant_scores(net, 0.18)
-    assert len(gen.predict(scene_cloud.points_C)) == 0
+    assert len(_gen(net, keep_best=0).predict(scene_cloud.points_C)) == 0   # the paper: nothing below 0.19
+    assert len(gen.predict(scene_cloud.points_C)) == 20                     # the default keeps the best 20
 
 
 def test_segments_assign_grasps_by_contact_point(net, scene_cloud):
@@ -198,7 +200,7 @@ def test_cloud_check_ranks_down_the_grasps_the_cloud_rules_out(scene_cloud):
     segs = scene_cloud.segments.copy()
     segs[segs == 0] = -1
     raw = _gen(net).predict(scene_cloud.points_C, segments=segs, seed=2)
-    checked = ContactGraspNetGenerator(net).predict(scene_cloud.points_C, segments=segs, seed=2)
+    checked = ContactGraspNetGenerator(net, seat_depth=0.0).predict(scene_cloud.points_C, segments=segs, seed=2)
     r = check_grasps(raw, scene_cloud.points_C)
     assert 0 < r.passed.sum() < len(raw) and (~r.clear).any() and (~r.friction).any()
     expected = raw.scores * CHECK_PENALTY ** ((~r.clear).astype(int) + (~r.friction).astype(int))
@@ -260,10 +262,10 @@ def test_reorient_adds_turned_copies(scene_cloud):
     segs = scene_cloud.segments.copy()
     segs[segs == 0] = -1
     up_C = scene_cloud.X_WC[:3, :3].T @ [0.0, 0.0, 1.0]
-    plain = ContactGraspNetGenerator(net, cloud_check=False, top_down_weight=0.0, reorient=0.0).predict(
-        scene_cloud.points_C, segs, seed=2, up_C=up_C)
-    more = ContactGraspNetGenerator(net, cloud_check=False, top_down_weight=0.0, reorient=np.radians(45)).predict(
-        scene_cloud.points_C, segs, seed=2, up_C=up_C)
+    plain = ContactGraspNetGenerator(net, cloud_check=False, top_down_weight=0.0, reorient=0.0,
+                                     seat_depth=0.0).predict(scene_cloud.points_C, segs, seed=2, up_C=up_C)
+    more = ContactGraspNetGenerator(net, cloud_check=False, top_down_weight=0.0, reorient=np.radians(45),
+                                    seat_depth=0.0).predict(scene_cloud.points_C, segs, seed=2, up_C=up_C)
     assert len(more) == 2 * len(plain)
     expected = GraspSet.concatenate([plain, tilted_towards(plain, -up_C, np.radians(45))])
     key = lambda s: sorted(map(tuple, np.round(s.X.reshape(len(s), -1), 9)))  # noqa: E731
@@ -273,3 +275,48 @@ def test_reorient_adds_turned_copies(scene_cloud):
     assert ContactGraspNetGenerator(net).reorient == pytest.approx(np.radians(60))      # the default
     with pytest.raises(ValueError, match=r"reorient must be in \[0, pi/2\] rad, got 2.0"):
         ContactGraspNetGenerator(net, reorient=2.0)
+
+
+def test_keep_best_gives_an_unsure_segment_its_best_contacts(net, scene_cloud):
+    segs = scene_cloud.segments.copy()
+    segs[segs == 0] = -1
+    _constant_scores(net, 0.9)                                   # every segment passes: nothing changes
+    np.testing.assert_array_equal(_gen(net, keep_best=7).predict(scene_cloud.points_C, segs).X,
+                                  _gen(net).predict(scene_cloud.points_C, segs).X)
+    _constant_scores(net, 0.1)                                   # below both thresholds
+    assert len(_gen(net, keep_best=0).predict(scene_cloud.points_C, segs)) == 0
+    g = _gen(net, keep_best=7).predict(scene_cloud.points_C, segs)
+    every = _gen(net, score_threshold=0.0, fallback_threshold=0.0, max_grasps=10**6).predict(scene_cloud.points_C,
+                                                                                            segs)
+    ids, counts = np.unique(g.segment_ids, return_counts=True)
+    assert ids.tolist() == [1, 2, 3, 4, 5] and 7 in counts
+    assert counts.tolist() == [min(7, int((every.segment_ids == s).sum())) for s in ids]
+    # the shipped network: those kept are the segment's highest-scoring contacts
+    shipped = ContactGraspNet.from_checkpoint()
+    every = _gen(shipped, score_threshold=0.0, fallback_threshold=0.0, max_grasps=10**6, refine_widths=False)
+    every = every.predict(scene_cloud.points_C, segs, seed=5)
+    unsure = _gen(shipped, score_threshold=0.999, fallback_threshold=0.999, keep_best=7, refine_widths=False)
+    kept = unsure.predict(scene_cloud.points_C, segs, seed=5)
+    for s in range(1, 6):
+        np.testing.assert_allclose(np.sort(kept.scores[kept.segment_ids == s])[::-1],
+                                   np.sort(every.scores[every.segment_ids == s])[::-1][:7])
+    with pytest.raises(ValueError, match="keep_best >= 0, got 150, 50, 5, -1"):
+        _gen(net, keep_best=-1)
+
+
+def test_seat_depth_slides_grasps_along_their_approach_only(scene_cloud):
+    net = ContactGraspNet.from_checkpoint()
+    segs = scene_cloud.segments.copy()
+    segs[segs == 0] = -1
+    plain = ContactGraspNetGenerator(net, cloud_check=False, seat_depth=0.0).predict(scene_cloud.points_C, segs,
+                                                                                      seed=2)
+    seated = ContactGraspNetGenerator(net, cloud_check=False, seat_depth=0.015).predict(scene_cloud.points_C, segs,
+                                                                                        seed=2)
+    assert len(seated) == len(plain)
+    np.testing.assert_allclose(seated.X[:, :3, :3], plain.X[:, :3, :3])
+    np.testing.assert_allclose(seated.widths, plain.widths)
+    slide = np.einsum("ni,ni->n", seated.X[:, :3, 3] - plain.X[:, :3, 3], plain.X[:, :3, 2])
+    np.testing.assert_allclose(seated.X[:, :3, 3], plain.X[:, :3, 3] + slide[:, None] * plain.X[:, :3, 2], atol=1e-12)
+    assert slide.min() >= 0 and slide.max() <= 0.02 + 1e-12 and (slide > 0).sum() > len(plain) // 10
+    with pytest.raises(ValueError, match=r"seat_depth must be in \[0, 0.05\] m, got 0.1"):
+        ContactGraspNetGenerator(net, seat_depth=0.1)

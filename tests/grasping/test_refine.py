@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from grasping import gripper
-from grasping.refine import refine_widths
+from grasping.refine import refine_widths, seat_grasps
 from grasping.types import GraspSet
 
 
@@ -102,3 +102,43 @@ def test_bad_segments_and_empty_input():
     assert refine_widths(g, np.zeros((0, 3))) is g
     empty = GraspSet.empty("W")
     assert refine_widths(empty, np.zeros((10, 3))) is empty
+
+
+def _on_table(height, extent=0.15, step=0.004):
+    """A 6 cm block of ``height`` (top face at z = 0) on a table plane at z = -height, and their segments."""
+    block = _block((-0.03, 0.03), z_range=(-height, 0.0))
+    g = np.arange(-extent, extent + 1e-9, step)
+    table = np.stack([*np.meshgrid(g, g, indexing="ij"), np.full((len(g), len(g)), -height)], -1).reshape(-1, 3)
+    table = table[~((np.abs(table[:, 0]) <= 0.02) & (np.abs(table[:, 1]) <= 0.03))]
+    return np.concatenate([block, table]), np.r_[np.ones(len(block), int), np.zeros(len(table), int)]
+
+
+@pytest.mark.parametrize("height, slide", [(0.10, 0.015),   # the whole slide: pads 15 mm below the top
+                                           (0.02, 0.005),   # the table stops the longer tries (15, 10 mm)
+                                           (0.012, 0.0)])   # no try clears the table: as predicted
+def test_seat_slides_a_rim_grasp_down_until_the_table_stops_it(height, slide):
+    points, segs = _on_table(height)
+    X, c = _top_grasp(-0.03, 0.06, depth=0.0)              # pads centred on the top edge
+    seated = seat_grasps(_set([X], [c], [0.06], [1]), points, segs, seat=0.015)
+    expected = X.copy()
+    expected[:3, 3] += slide * X[:3, 2]
+    np.testing.assert_allclose(seated.X[0], expected, atol=1e-12)
+    np.testing.assert_array_equal(seated.contacts, [c])
+    assert seated.widths.tolist() == [0.06]
+
+
+def test_seat_leaves_seated_grasps_and_counts_only_the_grasps_segment():
+    points, segs = _on_table(0.10)
+    deep, c1 = _top_grasp(-0.03, 0.06, depth=0.02)         # already 20 mm down the block
+    rim, c2 = _top_grasp(-0.03, 0.06, depth=0.0)
+    grasps = _set([deep, rim], [c1, c2], [0.06, 0.06], [1, 1])
+    out = seat_grasps(grasps, points, segs, seat=0.015)
+    np.testing.assert_array_equal(out.X[0], deep)
+    assert out.X[1, 2, 3] == pytest.approx(rim[2, 3] - 0.015)
+    # the block as another segment: nothing of the grasp's own segment lies between the fingers
+    np.testing.assert_array_equal(seat_grasps(_set([rim], [c2], [0.06], [2]), points, segs).X[0], rim)
+    np.testing.assert_array_equal(seat_grasps(grasps, points, segs, max_slide=0.0).X, grasps.X)
+    with pytest.raises(ValueError, match="need seat >= 0, max_slide >= 0 and tries >= 1, got -0.01"):
+        seat_grasps(grasps, points, segs, seat=-0.01)
+    with pytest.raises(ValueError, match="segments: expected"):
+        seat_grasps(grasps, points, segs[:10])
