@@ -25,7 +25,7 @@ from grasping.benchmarks import cpu_model, write_section
 from grasping.contact_graspnet import representation as rep
 from grasping.contact_graspnet.inference import ContactGraspNetGenerator
 from grasping.contact_graspnet.model import ContactGraspNet
-from grasping.refine import refine_widths
+from grasping.refine import refine_widths, seat_grasps
 from grasping.verify import check_grasps
 from grasping.synthetic import table_top_cloud
 
@@ -38,7 +38,7 @@ STAGE_LABELS = {
     "MLPs": "MLPs: set abstraction (incl. gathers) + feature propagation",
     "heads": "heads + 6-DoF grasps (Gram-Schmidt, widths)",
     "selection": "selection: score > 0.23, farthest-point sampling to 150",
-    "checks": "width refinement + cloud checks of the 150 (grasping.refine, grasping.verify)",
+    "checks": "width refinement, seating + cloud checks of the 150 (grasping.refine, grasping.verify)",
     "forward": "**network forward (sampling .. heads)**",
     "predict": "predict() end to end (resampling, centring, forward, selection, checks)",
 }
@@ -76,7 +76,8 @@ def time_stages(generator: ContactGraspNetGenerator, points_C: np.ndarray, runs:
             grasps, idx = generator.run_network(sample, seed=0)
             selected, t_select = clock(lambda: generator.select(
                 generator.candidates(grasps, np.full(len(idx), -1), False, "C"), -1))
-            _, t_checks = clock(lambda: check_grasps(refine_widths(selected, points_C), points_C))
+            _, t_checks = clock(lambda: check_grasps(seat_grasps(refine_widths(selected, points_C), points_C,
+                                                                 seat=generator.seat_depth), points_C))
             _, t_predict = clock(lambda: generator.predict(points_C, seed=0))
             if run >= warmup:
                 for key, value in zip((*STAGES, "forward", "predict"),
