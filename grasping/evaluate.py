@@ -126,7 +126,8 @@ def _labels_at(geo: SceneGeometry, X_WG: np.ndarray, openings: np.ndarray, mu: f
 
 def load_generators(checkpoint: str | None, device: str = "cpu", baseline: bool = True, forward_passes: int = 1,
                     refine_widths: bool = True, cloud_check: bool = True, top_down_weight: float = 2.0,
-                    reorient_deg: float = 60.0, keep_best: int = 20, seat_depth: float = 0.015) -> dict:
+                    reorient_deg: float = 60.0, keep_best: int = 20, seat_depth: float = 0.015,
+                    level_deg: float = 0.0) -> dict:
     gens = {}
     if checkpoint:
         from grasping.contact_graspnet.inference import ContactGraspNetGenerator
@@ -138,7 +139,8 @@ def load_generators(checkpoint: str | None, device: str = "cpu", baseline: bool 
                                                                             top_down_weight=top_down_weight,
                                                                             reorient=np.radians(reorient_deg),
                                                                             keep_best=keep_best,
-                                                                            seat_depth=seat_depth)
+                                                                            seat_depth=seat_depth,
+                                                                            level=np.radians(level_deg))
     if baseline:
         from grasping.antipodal import AntipodalGenerator
 
@@ -319,6 +321,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--reorient-deg", type=float, default=60.0,
                    help="Contact-GraspNet's copies of each grasp turned towards an approach from above, "
                         "up to this angle (0: none); default %(default)s")
+    p.add_argument("--level-deg", type=float, default=0.0,
+                   help="with --reorient-deg, a second copy of each grasp with its closing axis first turned "
+                        "towards the horizontal by up to this angle (0: none); default %(default)s")
     p.add_argument("--keep-best", type=int, default=20,
                    help="an object with fewer than 5 Contact-GraspNet grasps above the fallback threshold keeps "
                         "this many of its best contacts whatever their score; default %(default)s")
@@ -339,12 +344,15 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"--forward-passes must be >= 1, got {a.forward_passes}")
     if not 0 <= a.reorient_deg <= 90:
         raise SystemExit(f"--reorient-deg must be in 0 .. 90 degrees, got {a.reorient_deg}")
+    if not 0 <= a.level_deg <= 90:
+        raise SystemExit(f"--level-deg must be in 0 .. 90 degrees, got {a.level_deg}")
     if not 0 <= a.seat_depth <= 0.05:
         raise SystemExit(f"--seat-depth must be in 0 .. 0.05 m, got {a.seat_depth}")
     if a.keep_best < 0:
         raise SystemExit(f"--keep-best must be >= 0, got {a.keep_best}")
     gens = load_generators(a.checkpoint, a.device, not a.no_baseline, a.forward_passes, not a.no_refine_widths,
-                           not a.no_cloud_check, a.top_down_weight, a.reorient_deg, a.keep_best, a.seat_depth)
+                           not a.no_cloud_check, a.top_down_weight, a.reorient_deg, a.keep_best, a.seat_depth,
+                           a.level_deg)
     if not gens:
         raise SystemExit("nothing to evaluate: give --checkpoint and/or keep the baseline")
     if a.opening_margin < 0:
@@ -361,7 +369,7 @@ def main(argv: list[str] | None = None) -> int:
                                                   "cloud_check": not a.no_cloud_check,
                                                   "top_down_weight": a.top_down_weight,
                                                   "reorient_deg": a.reorient_deg, "keep_best": a.keep_best,
-                                                  "seat_depth": a.seat_depth,
+                                                  "seat_depth": a.seat_depth, "level_deg": a.level_deg,
                                                   "open_wide_retry": not a.no_open_wide_retry,
                                                   "generators": summary}, indent=1))
     (out / "records.json").write_text(json.dumps(records))

@@ -178,6 +178,10 @@ class GraspGeneratorConfig:
     # Contact-GraspNet: add to each grasp a copy turned about its closing axis (same finger line) by up to
     # this many degrees towards an approach from straight above (0: off; the model card measures 60).
     reorient_deg: float = 60.0
+    # Contact-GraspNet: with reorient_deg, a second copy of each grasp whose closing axis is first turned towards
+    # the horizontal by up to this many degrees (a grasp closing on a slant, copied to one from straight
+    # above; 0: none, 30 measured in the model card).
+    level_deg: float = 0.0
     # Contact-GraspNet: [m] slide a grasp along its approach (up to 2 cm, the hand clear of the cloud) until
     # its pads reach this far past the nearest seen point of the target between the fingers (0: off).
     seat_depth: float = 0.015
@@ -448,6 +452,9 @@ def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
         check_generator_name(scenario.grasp_generator.kind)
     except ValueError as exc:
         _fail(source, "grasp_generator.kind", str(exc))
+    if not 0 <= scenario.grasp_generator.level_deg <= 90:
+        _fail(source, "grasp_generator.level_deg",
+              f"expected 0 .. 90 degrees, got {scenario.grasp_generator.level_deg}")
     if not 0 <= scenario.grasp_generator.reorient_deg <= 90:
         _fail(source, "grasp_generator.reorient_deg",
               f"expected 0 .. 90 degrees, got {scenario.grasp_generator.reorient_deg}")

@@ -121,7 +121,8 @@ def make_grasp_generator(config: GraspGeneratorConfig, kind: str | None = None):
                                                            cloud_check=config.cloud_check,
                                                            top_down_weight=config.top_down_weight,
                                                            reorient=np.radians(config.reorient_deg),
-                                                           seat_depth=config.seat_depth)
+                                                           seat_depth=config.seat_depth,
+                                                           level=np.radians(config.level_deg))
         return functools.partial(network.predict, local_regions=config.local_regions)
     module_name, name = kind.split(":")
     try:

@@ -19,7 +19,7 @@ is multiplied by (1 + w max(0, <approach, -up>)) / (1 + w), w = ``top_down_weigh
 (default 60 deg) and ``up_C``, each selected grasp also gets a copy turned about its closing axis through
 its pad centre towards an approach from above (:func:`tilted_towards`), before the checks: the same
 finger line, reached from above, where the network's approach along the camera's view direction is out
-of the arm's reach.
+of the arm's reach (with ``level`` > 0, a second copy is first levelled: :func:`levelled`).
 With ``seat_depth`` > 0 (default 15 mm), a grasp whose pads would sit on the edge of its object (the rim
 of a can seen from above) slides along its approach until they reach that far past it, where the hand
 stays clear of the cloud (:func:`grasping.refine.seat_grasps`), before the checks.
@@ -83,6 +83,11 @@ class ContactGraspNetGenerator:
     cloud) until its pads reach this far (m) past the nearest observed point of its object between the
     fingers (:func:`grasping.refine.seat_grasps`); 0 keeps the network's depth.
 
+    ``level``: with ``reorient``, a second copy of each grasp whose closing axis is first turned towards the
+    horizontal, by at most this angle (rad; :func:`levelled`), then turned as the first copy, so that a
+    grasp whose fingers close on a slant (a tool lying flat) can also come from straight above; 0 makes
+    no second copy. Not on by default: 30 deg measured in the model card.
+
     ``reorient``: the largest turn (rad, <= pi/2) of the copies made towards an approach from above
     (module docstring), applied when ``predict`` is given ``up_C``; 0 makes none. At 60 deg (the default)
     the held-out top-10 analytic success rose from 53.2 % to 56.9 % and coverage from 41.6 % to 44.9 %,
@@ -94,7 +99,8 @@ class ContactGraspNetGenerator:
                  min_points: int = 50, precision: str = "auto", forward_passes: int = 1,
                  region_edge: tuple[float, float] = (0.3, 0.6), refine_widths: bool = True,
                  cloud_check: bool = True, top_down_weight: float = 2.0,
-                 reorient: float = float(np.radians(60.0)), keep_best: int = 20, seat_depth: float = 0.015):
+                 reorient: float = float(np.radians(60.0)), keep_best: int = 20, seat_depth: float = 0.015,
+                 level: float = 0.0):
         if not 0.0 <= fallback_threshold <= score_threshold <= 1.0:
             raise ValueError("need 0 <= fallback_threshold <= score_threshold <= 1, got "
                              f"{fallback_threshold} and {score_threshold}")
@@ -109,6 +115,8 @@ class ContactGraspNetGenerator:
             raise ValueError(f"top_down_weight must be >= 0, got {top_down_weight}")
         if not 0 <= seat_depth <= 0.05:
             raise ValueError(f"seat_depth must be in [0, 0.05] m, got {seat_depth}")
+        if not 0 <= level <= np.pi / 2:
+            raise ValueError(f"level must be in [0, pi/2] rad, got {level}")
         if not 0 <= reorient <= np.pi / 2:
             raise ValueError(f"reorient must be in [0, pi/2] rad, got {reorient}")
         if precision not in ("auto", "float32", "bfloat16"):
@@ -131,6 +139,7 @@ class ContactGraspNetGenerator:
         self.reorient = float(reorient)
         self.keep_best = int(keep_best)
         self.seat_depth = float(seat_depth)
+        self.level = float(level)
 
     @classmethod
     def from_checkpoint(cls, path: str | Path | None = None, device: str | torch.device = "cpu",
@@ -176,7 +185,8 @@ class ContactGraspNetGenerator:
         if self.refine_widths:
             grasps = refine_widths(grasps, points, segs)
         if up is not None and self.reorient > 0 and len(grasps):
-            grasps = GraspSet.concatenate([grasps, tilted_towards(grasps, -up, self.reorient)])
+            extra = [tilted_towards(levelled(grasps, up, self.level), -up, self.reorient)] if self.level > 0 else []
+            grasps = GraspSet.concatenate([grasps, tilted_towards(grasps, -up, self.reorient), *extra])
         if self.seat_depth > 0:
             grasps = seat_grasps(grasps, points, segs, seat=self.seat_depth)
         if self.cloud_check and len(grasps):
@@ -266,6 +276,29 @@ def tilted_towards(grasps: GraspSet, direction: np.ndarray, max_angle: float) ->
     x_new = c * x + s * np.cross(b, x)
     X[:, :3, 0], X[:, :3, 2] = x_new, a_new
     X[:, :3, 3] = pad_centre - gripper.BASELINE_DEPTH * a_new
+    return dataclasses.replace(grasps, X=X)
+
+
+def levelled(grasps: GraspSet, up: np.ndarray, max_angle: float) -> GraspSet:
+    """Each grasp turned about a horizontal axis through its pad centre (normal to its closing axis y_G and
+    to the unit ``up``), by at most ``max_angle`` rad, so that its closing axis comes as close to horizontal
+    as it can. A closing axis along ``up`` has no horizontal direction to turn to and stays. Widths, scores,
+    contacts and segments are kept."""
+    X = grasps.X.copy()
+    b = X[:, :3, 1]
+    axis = np.cross(b, up[None])                                       # horizontal, normal to b
+    norm = np.linalg.norm(axis, axis=1)
+    ok = norm > 1e-9
+    axis = np.where(ok[:, None], axis / np.maximum(norm, 1e-9)[:, None], 0.0)
+    tilt = np.arcsin(np.clip(b @ up, -1.0, 1.0))                       # elevation of b above the horizontal
+    angle = np.where(ok, -np.clip(tilt, -max_angle, max_angle), 0.0)
+    # Rodrigues about `axis` by `angle`: a positive angle about b x up turns b towards up.
+    pad_centre = X[:, :3, 3] + gripper.BASELINE_DEPTH * X[:, :3, 2]
+    c, s = np.cos(angle)[:, None], np.sin(angle)[:, None]
+    for j in range(3):
+        v = X[:, :3, j]
+        X[:, :3, j] = c * v + s * np.cross(axis, v) + (1 - c) * np.einsum("ni,ni->n", axis, v)[:, None] * axis
+    X[:, :3, 3] = pad_centre - gripper.BASELINE_DEPTH * X[:, :3, 2]
     return dataclasses.replace(grasps, X=X)
 
 

@@ -9,6 +9,7 @@ from grasping import gripper
 from grasping.contact_graspnet.inference import (
     CHECK_PENALTY,
     ContactGraspNetGenerator,
+    levelled,
     local_region_mask,
     tilted_towards,
 )
@@ -273,6 +274,15 @@ def test_reorient_adds_turned_copies(scene_cloud):
     assert len(ContactGraspNetGenerator(net, reorient=1.0).predict(scene_cloud.points_C, segs, seed=2)) == \
         len(ContactGraspNetGenerator(net).predict(scene_cloud.points_C, segs, seed=2))   # no up_C: no copies
     assert ContactGraspNetGenerator(net).reorient == pytest.approx(np.radians(60))      # the default
+    level = ContactGraspNetGenerator(net, cloud_check=False, top_down_weight=0.0, reorient=np.radians(45),
+                                     seat_depth=0.0, level=np.radians(30)).predict(scene_cloud.points_C, segs,
+                                                                                   seed=2, up_C=up_C)
+    assert len(level) == 3 * len(plain)
+    expected = GraspSet.concatenate([expected, tilted_towards(levelled(plain, up_C, np.radians(30)), -up_C,
+                                                              np.radians(45))])
+    assert key(level) == key(expected)
+    with pytest.raises(ValueError, match=r"level must be in \[0, pi/2\] rad, got -1.0"):
+        ContactGraspNetGenerator(net, level=-1.0)
     with pytest.raises(ValueError, match=r"reorient must be in \[0, pi/2\] rad, got 2.0"):
         ContactGraspNetGenerator(net, reorient=2.0)
 
@@ -320,3 +330,29 @@ def test_seat_depth_slides_grasps_along_their_approach_only(scene_cloud):
     assert slide.min() >= 0 and slide.max() <= 0.02 + 1e-12 and (slide > 0).sum() > len(plain) // 10
     with pytest.raises(ValueError, match=r"seat_depth must be in \[0, 0.05\] m, got 0.1"):
         ContactGraspNetGenerator(net, seat_depth=0.1)
+
+
+def test_levelled_turns_the_closing_axis_towards_the_horizontal_about_the_pads():
+    from scipy.spatial.transform import Rotation
+    up = np.array([0.0, 0.0, 1.0])
+    X = np.tile(np.eye(4), (3, 1, 1))
+    X[0, :3, :3] = Rotation.from_rotvec([0.3, -0.5, 0.2]).as_matrix()   # closing axis 13.5 deg above level
+    X[1, :3, :3] = Rotation.from_rotvec([-0.9, 0.0, 0.4]).as_matrix()
+    X[2, :3, :3] = Rotation.from_rotvec([np.pi / 2, 0.0, 0.0]).as_matrix()  # closing axis straight up
+    X[:, :3, 3] = [[0.1, 0.2, 0.3], [0.0, -0.1, 0.5], [0.2, 0.0, 0.1]]
+    g = GraspSet(X, np.full(3, 0.03), np.array([0.5, 0.4, 0.3]), X[:, :3, 3], np.arange(3), "C")
+    elevation = lambda s: np.degrees(np.arcsin(s.X[:, :3, 1] @ up))
+    pads = lambda s: s.X[:, :3, 3] + gripper.BASELINE_DEPTH * s.X[:, :3, 2]
+    before = elevation(g)
+    assert abs(before[0]) > 10 and abs(before[1]) > 10
+    full = levelled(g, up, np.pi / 2)
+    np.testing.assert_allclose(elevation(full)[:2], 0.0, atol=1e-9)
+    np.testing.assert_allclose(full.X[2], X[2])                                   # nothing to level to
+    part = levelled(g, up, np.radians(5))
+    np.testing.assert_allclose(np.abs(elevation(part)[:2]), np.abs(before[:2]) - 5, atol=1e-9)
+    for s in (full, part):
+        np.testing.assert_allclose(pads(s), pads(g), atol=1e-12)                   # same pad centres
+        np.testing.assert_allclose(np.einsum("nji,njk->nik", s.X[:, :3, :3], s.X[:, :3, :3]),
+                                   np.broadcast_to(np.eye(3), (3, 3, 3)), atol=1e-12)
+        np.testing.assert_allclose(np.linalg.det(s.X[:, :3, :3]), 1.0)
+        assert s.widths.tolist() == g.widths.tolist() and s.scores.tolist() == g.scores.tolist()

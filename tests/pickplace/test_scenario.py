@@ -119,6 +119,7 @@ def test_wrong_mesh_suffix(tmp_path):
     ("grasp_generator: {reorient_deg: 120}\n", "grasp_generator.reorient_deg: expected 0 .. 90 degrees, got 120"),
     ("grasp_generator: {keep_best: -3}\n", "grasp_generator.keep_best: expected an integer >= 0, got -3"),
     ("grasp_generator: {seat_depth: 0.3}\n", "grasp_generator.seat_depth: expected 0 .. 0.05 m, got 0.3"),
+    ("grasp_generator: {level_deg: -5}\n", "grasp_generator.level_deg: expected 0 .. 90 degrees, got -5"),
     ("grasp_generator: {max_grasps: 0}\n", "grasp_generator.max_grasps: expected an integer >= 1"),
     ("grasp_generator: {region_edge: [0.6, 0.3]}\n", "grasp_generator.region_edge: expected [min, max]"),
     ("plant_config: {time_step: 0.0}\n", "plant_config.time_step: expected a discrete plant"),
