@@ -295,7 +295,8 @@ def plot(summary: dict, out: Path) -> None:
     plt.close(fig)
 
 
-def main(argv: list[str] | None = None) -> int:
+def arguments() -> argparse.ArgumentParser:
+    """The command line of ``python -m grasping.evaluate``."""
     p = argparse.ArgumentParser(prog="python -m grasping.evaluate", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", help="Contact-GraspNet checkpoint (default: none, baseline only)")
@@ -332,7 +333,11 @@ def main(argv: list[str] | None = None) -> int:
                         "past its object's nearest seen point between the fingers (0: off); default %(default)s")
     p.add_argument("--cache", default=str(S.DEFAULT_CACHE), help="annotation cache (imported meshes live there)")
     p.add_argument("--threads", type=int, default=0)
-    a = p.parse_args(argv)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = arguments().parse_args(argv)
     if a.threads:
         import torch
 

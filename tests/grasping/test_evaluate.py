@@ -91,3 +91,18 @@ def test_curve_points_need_enough_grasps():
     curve = E.summarize(rec)["g"]["curve"]
     assert all(p["success"] > 0.9 for p in curve)          # never the lone failing top grasp
     assert curve[-1]["coverage"] == 0.75 and curve[-1]["success"] == 39 / 40
+
+
+def test_command_line_defaults_match_the_generator():
+    import inspect
+
+    from grasping.contact_graspnet.inference import ContactGraspNetGenerator
+    from grasping.evaluate import arguments
+
+    own = {k: p.default for k, p in inspect.signature(ContactGraspNetGenerator).parameters.items()}
+    a = arguments().parse_args([])
+    assert (a.top_down_weight, a.keep_best, a.seat_depth) == (own["top_down_weight"], own["keep_best"],
+                                                              own["seat_depth"])
+    assert np.radians(a.reorient_deg) == pytest.approx(own["reorient"])
+    assert np.radians(a.level_deg) == pytest.approx(own["level"])
+    assert not a.no_refine_widths and not a.no_cloud_check

@@ -146,3 +146,20 @@ def test_look_at_points_camera_z_at_target():
     # Image "down" (+y) points downward in the world for a camera looking forward.
     assert X_WC.rotation().matrix()[2, 1] < 0
     np.testing.assert_allclose(X_WC.rotation().matrix().T @ X_WC.rotation().matrix(), np.eye(3), atol=1e-12)
+
+
+def test_grasp_generator_defaults_match_the_generator():
+    """The scenario's Contact-GraspNet settings default to the generator's own (angles in degrees there)."""
+    import inspect
+
+    from grasping.contact_graspnet.inference import ContactGraspNetGenerator
+    from pickplace.scenario import GraspGeneratorConfig
+
+    own = {k: p.default for k, p in inspect.signature(ContactGraspNetGenerator).parameters.items()}
+    config = GraspGeneratorConfig()
+    for key in ("score_threshold", "fallback_threshold", "keep_best", "max_grasps", "refine_widths", "cloud_check",
+                "top_down_weight", "seat_depth"):
+        assert getattr(config, key) == own[key], key
+    assert np.radians(config.reorient_deg) == pytest.approx(own["reorient"])
+    assert np.radians(config.level_deg) == pytest.approx(own["level"])
+    assert list(config.region_edge) == list(own["region_edge"])
