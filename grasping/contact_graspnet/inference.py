@@ -86,7 +86,8 @@ class ContactGraspNetGenerator:
     ``level``: with ``reorient``, a second copy of each grasp whose closing axis is first turned towards the
     horizontal, by at most this angle (rad; :func:`levelled`), then turned as the first copy, so that a
     grasp whose fingers close on a slant (a tool lying flat) can also come from straight above; 0 makes
-    no second copy. Not on by default: 30 deg measured in the model card.
+    no second copy. Off by default: at 30 deg, two picks more in paired replays of the experiment's first
+    attempts and one fewer in a full run (model card).
 
     ``reorient``: the largest turn (rad, <= pi/2) of the copies made towards an approach from above
     (module docstring), applied when ``predict`` is given ``up_C``; 0 makes none. At 60 deg (the default)
