@@ -22,6 +22,8 @@ cloud (:func:`grasping.verify.check_grasps`).
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -48,22 +50,13 @@ def refine_widths(grasps: GraspSet, points: np.ndarray, segments: np.ndarray | N
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(grasps) == 0 or len(points) == 0:
         return grasps
-    if segments is not None:
-        segments = np.asarray(segments).reshape(-1)
-        if len(segments) != len(points):
-            raise ValueError(f"segments: expected {len(points)} labels, got {len(segments)}")
+    clouds = _SegmentClouds(points, segments)
     X, widths = grasps.X.copy(), grasps.widths.copy()
-    trees: dict[int, tuple[cKDTree, np.ndarray]] = {}
     # Every point the open hand's fingers can reach lies within this radius of the baseline's middle.
     radius = float(np.hypot(gripper.MAX_OPENING / 2 + max_gap + 0.02, FINGER_Z[1] - FINGER_Z[0]))
     half = gripper.MAX_OPENING / 2  # the fully open hand's pads, about its centre
     for i in range(len(grasps)):
-        s = int(grasps.segment_ids[i]) if segments is not None else -1
-        if s not in trees:
-            member = np.ones(len(points), bool) if s < 0 else segments == s
-            P = points[member]
-            trees[s] = (cKDTree(P), P)
-        tree, P = trees[s]
+        tree, P = clouds.of(grasps.segment_ids[i])
         if len(P) == 0:
             continue
         R, t = X[i, :3, :3], X[i, :3, 3]
@@ -81,7 +74,27 @@ def refine_widths(grasps: GraspSet, points: np.ndarray, segments: np.ndarray | N
             continue
         X[i, :3, 3] = t + (lo + hi) / 2 * R[:, 1]
         widths[i] = extent
-    return GraspSet(X, widths, grasps.scores, grasps.contacts, grasps.segment_ids, grasps.frame)
+    return dataclasses.replace(grasps, X=X, widths=widths)
+
+
+class _SegmentClouds:
+    """The points a grasp of a segment looks at, with their KD-tree, built once per segment: those of its
+    segment, or all ``points`` for segment -1 or without ``segments`` (N,)."""
+
+    def __init__(self, points: np.ndarray, segments: np.ndarray | None):
+        if segments is not None:
+            segments = np.asarray(segments).reshape(-1)
+            if len(segments) != len(points):
+                raise ValueError(f"segments: expected {len(points)} labels, got {len(segments)}")
+        self.points, self.segments = points, segments
+        self._cache: dict[int, tuple[cKDTree, np.ndarray]] = {}
+
+    def of(self, segment_id) -> tuple[cKDTree, np.ndarray]:
+        s = int(segment_id) if self.segments is not None else -1
+        if s not in self._cache:
+            P = self.points if s < 0 else self.points[self.segments == s]
+            self._cache[s] = (cKDTree(P), P)
+        return self._cache[s]
 
 
 def _cluster(y: np.ndarray, start: float, max_gap: float) -> tuple[float, float]:
@@ -118,19 +131,11 @@ def seat_grasps(grasps: GraspSet, points: np.ndarray, segments: np.ndarray | Non
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(grasps) == 0 or len(points) == 0 or max_slide == 0:
         return grasps
-    if segments is not None:
-        segments = np.asarray(segments).reshape(-1)
-        if len(segments) != len(points):
-            raise ValueError(f"segments: expected {len(points)} labels, got {len(segments)}")
+    clouds = _SegmentClouds(points, segments)
     need = np.zeros(len(grasps))
-    trees: dict[int, tuple[cKDTree, np.ndarray]] = {}
     radius = float(np.hypot(gripper.MAX_OPENING / 2 + 0.005 + FINGER_HALF_DEPTH, FINGER_Z[1]))
     for i in range(len(grasps)):
-        s = int(grasps.segment_ids[i]) if segments is not None else -1
-        if s not in trees:
-            P = points if s < 0 else points[segments == s]
-            trees[s] = (cKDTree(P), P)
-        tree, P = trees[s]
+        tree, P = clouds.of(grasps.segment_ids[i])
         if len(P) == 0:
             continue
         R, t = grasps.X[i, :3, :3], grasps.X[i, :3, 3]
@@ -151,9 +156,7 @@ def seat_grasps(grasps: GraspSet, points: np.ndarray, segments: np.ndarray | Non
         idx = np.flatnonzero(todo)
         moved = X[idx].copy()
         moved[:, :3, 3] += (slide[idx] * k / tries)[:, None] * moved[:, :3, 2]
-        trial = GraspSet(moved, grasps.widths[idx], grasps.scores[idx], grasps.contacts[idx],
-                         grasps.segment_ids[idx], grasps.frame)
-        clear = check_grasps(trial, points).clear
+        clear = check_grasps(dataclasses.replace(grasps.select(idx), X=moved), points).clear
         X[idx[clear]] = moved[clear]
         todo[idx[clear]] = False
-    return GraspSet(X, grasps.widths, grasps.scores, grasps.contacts, grasps.segment_ids, grasps.frame)
+    return dataclasses.replace(grasps, X=X)

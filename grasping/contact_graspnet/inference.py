@@ -76,12 +76,12 @@ class ContactGraspNetGenerator:
     segments) keeps when fewer than ``min_grasps`` pass ``fallback_threshold``; 0 keeps only those (the
     paper).
 
-    ``seat_depth`` and ``keep_best`` were chosen on replays of the pick experiment's first attempts (15 mm
-    and 20: 41 picks of 51 against 35 without; 25 mm: 40); see the model card.
-
     ``seat_depth``: slide a grasp along its approach (by up to 2 cm, where the hand stays clear of the
     cloud) until its pads reach this far (m) past the nearest observed point of its object between the
     fingers (:func:`grasping.refine.seat_grasps`); 0 keeps the network's depth.
+
+    ``seat_depth`` and ``keep_best`` were chosen on replays of the pick experiment's first attempts (15 mm
+    and 20: 41 picks of 51 against 35 without; 25 mm: 40); see the model card.
 
     ``level``: with ``reorient``, a second copy of each grasp whose closing axis is first turned towards the
     horizontal, by at most this angle (rad; :func:`levelled`), then turned as the first copy, so that a
@@ -233,7 +233,7 @@ class ContactGraspNetGenerator:
         """Raw predictions that selection may keep, labelled with ``on_segment`` (the segment of each contact),
         in ``frame``: score above the fallback threshold (any, with ``keep_best``) and, if ``segmented``,
         contact on a segment (>= 0)."""
-        keep = grasps.scores > (self.fallback_threshold if self.keep_best == 0 else -1.0)
+        keep = grasps.scores > self.fallback_threshold if self.keep_best == 0 else np.ones(len(grasps), bool)
         if segmented:
             keep &= on_segment >= 0
         chosen = grasps.select(keep)
@@ -248,11 +248,10 @@ class ContactGraspNetGenerator:
         if keep.sum() < self.min_grasps:
             keep = member & (grasps.scores > self.fallback_threshold)
         idx = np.flatnonzero(keep)
-        if len(idx) < self.min_grasps and self.keep_best > 0:
-            n = max(self.keep_best, len(idx))
-            idx = np.flatnonzero(member)
-            idx = idx[np.argsort(-grasps.scores[idx], kind="stable")][:n]
-        idx = idx[np.argsort(-grasps.scores[idx], kind="stable")]
+        n = len(idx)
+        if n < self.min_grasps and self.keep_best > 0:
+            idx, n = np.flatnonzero(member), max(self.keep_best, n)
+        idx = idx[np.argsort(-grasps.scores[idx], kind="stable")][:n]
         if len(idx) > self.max_grasps:
             contacts = torch.from_numpy(grasps.contacts[idx])[None]
             idx = idx[ops.fps_torch(contacts, self.max_grasps)[0].numpy()]
