@@ -38,15 +38,18 @@ STAGE_LABELS = {
     "MLPs": "MLPs: set abstraction (incl. gathers) + feature propagation",
     "heads": "heads + 6-DoF grasps (Gram-Schmidt, widths)",
     "selection": "selection: score > 0.23, farthest-point sampling to 150",
-    "checks": "width refinement, seating + cloud checks of the 150 (grasping.refine, grasping.verify)",
+    "checks": "width refinement, seating + cloud checks (4 cm hidden space) of the 150 (grasping.refine, .verify)",
     "forward": "**network forward (sampling .. heads)**",
     "predict": "predict() end to end (resampling, centring, forward, selection, checks)",
 }
 
 
-def time_stages(generator: ContactGraspNetGenerator, points_C: np.ndarray, runs: int, warmup: int
-                ) -> dict[str, list[float]]:
-    """Seconds per run of each stage (and of the forward and of predict()) on the generator's device."""
+def time_stages(generator: ContactGraspNetGenerator, points_C: np.ndarray, runs: int, warmup: int,
+                segments: np.ndarray | None = None) -> dict[str, list[float]]:
+    """Seconds per run of each stage (and of the forward and of predict()) on the generator's device.
+
+    ``segments`` (objects >= 0, the table -1) give the cloud check its hidden space: the selected grasps
+    belong to no segment, so every object's counts as another's, the deepest (``shadow_depth``)."""
     model, device = generator.model.eval(), generator.device
     sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
     chosen = np.random.default_rng(0).choice(len(points_C), model.config.n_points, replace=False)
@@ -76,8 +79,9 @@ def time_stages(generator: ContactGraspNetGenerator, points_C: np.ndarray, runs:
             grasps, idx = generator.run_network(sample, seed=0)
             selected, t_select = clock(lambda: generator.select(
                 generator.candidates(grasps, np.full(len(idx), -1), False, "C"), -1))
-            _, t_checks = clock(lambda: check_grasps(seat_grasps(refine_widths(selected, points_C), points_C,
-                                                                 seat=generator.seat_depth), points_C))
+            _, t_checks = clock(lambda: check_grasps(
+                seat_grasps(refine_widths(selected, points_C), points_C, seat=generator.seat_depth), points_C,
+                segments=segments, shadow_depth=generator.shadow_depth, own_shadow_depth=generator.own_shadow_depth))
             _, t_predict = clock(lambda: generator.predict(points_C, seed=0))
             if run >= warmup:
                 for key, value in zip((*STAGES, "forward", "predict"),
@@ -131,13 +135,14 @@ def main(argv: list[str] | None = None) -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
     torch.manual_seed(0)
-    points_C = table_top_cloud(n_points=20000, seed=0).points_C
+    cloud = table_top_cloud(n_points=20000, seed=0)
+    points_C, segments = cloud.points_C, np.where(cloud.segments == 0, -1, cloud.segments)  # 0: the table
     variants = [("cpu", "float32"), ("cpu", "bfloat16")] + ([("cuda", "float32")] if torch.cuda.is_available() else [])
     load_start = os.getloadavg()[0]
     results = {}
     for device, precision in variants:
         generator = ContactGraspNetGenerator(ContactGraspNet(), device=device, precision=precision)
-        results[f"{device} {precision}"] = time_stages(generator, points_C, args.runs, args.warmup)
+        results[f"{device} {precision}"] = time_stages(generator, points_C, args.runs, args.warmup, segments)
     command = "python -m grasping.bench" + (f" --threads {args.threads}" if args.threads else "") + \
         (f" --runs {args.runs}" if args.runs != 10 else "")
     section = format_section(results, command, args.runs, args.warmup, (load_start, os.getloadavg()[0]))

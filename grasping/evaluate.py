@@ -127,7 +127,7 @@ def _labels_at(geo: SceneGeometry, X_WG: np.ndarray, openings: np.ndarray, mu: f
 def load_generators(checkpoint: str | None, device: str = "cpu", baseline: bool = True, forward_passes: int = 1,
                     refine_widths: bool = True, cloud_check: bool = True, top_down_weight: float = 2.0,
                     reorient_deg: float = 60.0, keep_best: int = 20, seat_depth: float = 0.015,
-                    level_deg: float = 0.0) -> dict:
+                    level_deg: float = 0.0, shadow_depth: float = 0.04, own_shadow_depth: float = 0.01) -> dict:
     gens = {}
     if checkpoint:
         from grasping.contact_graspnet.inference import ContactGraspNetGenerator
@@ -140,7 +140,9 @@ def load_generators(checkpoint: str | None, device: str = "cpu", baseline: bool 
                                                                             reorient=np.radians(reorient_deg),
                                                                             keep_best=keep_best,
                                                                             seat_depth=seat_depth,
-                                                                            level=np.radians(level_deg))
+                                                                            level=np.radians(level_deg),
+                                                                            shadow_depth=shadow_depth,
+                                                                            own_shadow_depth=own_shadow_depth)
     if baseline:
         from grasping.antipodal import AntipodalGenerator
 
@@ -331,6 +333,11 @@ def arguments() -> argparse.ArgumentParser:
     p.add_argument("--seat-depth", type=float, default=0.015,
                    help="slide a Contact-GraspNet grasp along its approach until its pads reach this far (m) "
                         "past its object's nearest seen point between the fingers (0: off); default %(default)s")
+    p.add_argument("--shadow-depth", type=float, default=0.04,
+                   help="with the cloud check, the hand must also clear this much (m) of the space hidden behind "
+                        "the seen points of other objects (0: the seen points alone); default %(default)s")
+    p.add_argument("--own-shadow-depth", type=float, default=0.01,
+                   help="the same behind the seen points of the grasp's own object; default %(default)s")
     p.add_argument("--cache", default=str(S.DEFAULT_CACHE), help="annotation cache (imported meshes live there)")
     p.add_argument("--threads", type=int, default=0)
     return p
@@ -353,11 +360,14 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"--level-deg must be in 0 .. 90 degrees, got {a.level_deg}")
     if not 0 <= a.seat_depth <= 0.05:
         raise SystemExit(f"--seat-depth must be in 0 .. 0.05 m, got {a.seat_depth}")
+    for name in ("shadow_depth", "own_shadow_depth"):
+        if not 0 <= getattr(a, name) <= 0.2:
+            raise SystemExit(f"--{name.replace('_', '-')} must be in 0 .. 0.2 m, got {getattr(a, name)}")
     if a.keep_best < 0:
         raise SystemExit(f"--keep-best must be >= 0, got {a.keep_best}")
     gens = load_generators(a.checkpoint, a.device, not a.no_baseline, a.forward_passes, not a.no_refine_widths,
                            not a.no_cloud_check, a.top_down_weight, a.reorient_deg, a.keep_best, a.seat_depth,
-                           a.level_deg)
+                           a.level_deg, a.shadow_depth, a.own_shadow_depth)
     if not gens:
         raise SystemExit("nothing to evaluate: give --checkpoint and/or keep the baseline")
     if a.opening_margin < 0:
@@ -375,6 +385,8 @@ def main(argv: list[str] | None = None) -> int:
                                                   "top_down_weight": a.top_down_weight,
                                                   "reorient_deg": a.reorient_deg, "keep_best": a.keep_best,
                                                   "seat_depth": a.seat_depth, "level_deg": a.level_deg,
+                                                  "shadow_depth": a.shadow_depth,
+                                                  "own_shadow_depth": a.own_shadow_depth,
                                                   "open_wide_retry": not a.no_open_wide_retry,
                                                   "generators": summary}, indent=1))
     (out / "records.json").write_text(json.dumps(records))

@@ -7,7 +7,11 @@ work. Two checks need nothing but the cloud (any frame; grasps X in the same fra
 - ``clear``: no observed point (any object, the table) lies inside the hand's collision boxes, grown by
   ``margin``, at the opening an executor commands, width + ``opening_margin`` (capped at the hand's
   ``MAX_OPENING``), or fully open (the planner retries fully open the same way). Points between the
-  fingers are the object being grasped and never collide.
+  fingers are the object being grasped and never collide. With ``shadow_depth`` (needs the cloud in the
+  camera frame C, camera at the origin), the space hidden behind each observed point of a segment counts
+  as occupied too, up to that depth along the camera ray: ``shadow_depth`` behind the points of other
+  segments (an occluded neighbour, the unseen part of one), ``own_shadow_depth`` behind those of the
+  grasp's own segment (whose far side the fingers must reach around).
 - ``friction``: the surface normal at the grasp's contact point (PCA of its ``k`` nearest observed points)
   lies inside the friction cone of the closing axis (``|<n, y_G>| >= cos(atan(mu))``). The far contact is
   usually unseen and is not checked.
@@ -55,13 +59,26 @@ class CloudChecks:
         return self.clear & self.friction
 
 
+SHADOW_STEP = 0.005
+"""[m] spacing along the camera ray of the points that stand for the space hidden behind an observed one."""
+
+
 def check_grasps(grasps: GraspSet, points: np.ndarray, opening_margin: float = 0.01, margin: float = 0.003,
-                 mu: float = FRICTION, k: int = 16) -> CloudChecks:
-    """Run both checks (module docstring) for ``grasps`` on the finite cloud ``points`` (M, 3), metres."""
+                 mu: float = FRICTION, k: int = 16, segments: np.ndarray | None = None, shadow_depth: float = 0.0,
+                 own_shadow_depth: float = 0.0) -> CloudChecks:
+    """Run both checks (module docstring) for ``grasps`` on the finite cloud ``points`` (M, 3), metres.
+
+    ``segments`` (M,): integer ids, -1 = none (no shadow); the grasps' ``segment_ids`` say which is their own.
+    Without segments every point counts as the grasp's own (``own_shadow_depth``). Depths in metres."""
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if opening_margin < 0 or margin < 0 or mu <= 0 or k < 3:
         raise ValueError(f"need opening_margin >= 0, margin >= 0, mu > 0 and k >= 3; got {opening_margin}, "
                          f"{margin}, {mu}, {k}")
+    if not (0 <= shadow_depth <= 0.2 and 0 <= own_shadow_depth <= 0.2):
+        raise ValueError(f"shadow_depth and own_shadow_depth must be in [0, 0.2] m, got {shadow_depth} and "
+                         f"{own_shadow_depth}")
+    if segments is not None and np.shape(segments) != (len(points),):
+        raise ValueError(f"segments must have shape ({len(points)},), got {np.shape(segments)}")
     n = len(grasps)
     clear, opening = np.zeros(n, bool), np.full(n, np.nan)
     if n == 0 or len(points) < k:
@@ -69,10 +86,12 @@ def check_grasps(grasps: GraspSet, points: np.ndarray, opening_margin: float = 0
     tree = cKDTree(points)
     commanded = np.clip(grasps.widths + opening_margin, 0.0, gripper.MAX_OPENING)
     centres = grasps.X[:, :3, 3] + _REACH_Z * grasps.X[:, :3, 2]
-    near = tree.query_ball_point(centres, _REACH + np.sqrt(3.0) * margin)  # boxes grown by margin
+    reach = _REACH + np.sqrt(3.0) * margin  # boxes grown by margin
+    near = tree.query_ball_point(centres, reach)
+    shadows = _Shadows(points, segments, shadow_depth, own_shadow_depth, centres, reach)
     for i in range(n):
         R, t = grasps.X[i, :3, :3], grasps.X[i, :3, 3]
-        p_G = (points[near[i]] - t) @ R
+        p_G = (np.concatenate([points[near[i]], shadows.of(i, grasps.segment_ids[i])]) - t) @ R
         for o in (commanded[i], gripper.MAX_OPENING):
             if not gripper.points_in_hand(p_G, o, margin).any():
                 clear[i], opening[i] = True, o
@@ -82,3 +101,30 @@ def check_grasps(grasps: GraspSet, points: np.ndarray, opening_margin: float = 0
     normals = pca_normals(points, tree.query(grasps.contacts, k=k)[1])
     friction = np.abs(np.einsum("ni,ni->n", normals, grasps.X[:, :3, 1])) >= np.cos(np.arctan(mu))
     return CloudChecks(clear, opening, friction)
+
+
+class _Shadows:
+    """Points standing for the space hidden behind observed ones (C frame), each with its segment and depth,
+    gathered per grasp near its hand (``of``)."""
+
+    def __init__(self, points: np.ndarray, segments: np.ndarray | None, depth: float, own_depth: float,
+                 centres: np.ndarray, reach: float):
+        self.depth, self.own_depth = depth, own_depth
+        labels = np.full(len(points), -2) if segments is None else np.asarray(segments).astype(np.int64)
+        source = np.flatnonzero(labels != -1) if max(depth, own_depth) > 0 else np.zeros(0, int)
+        steps = np.arange(1, int(np.floor(max(depth, own_depth) / SHADOW_STEP + 1e-9)) + 1) * SHADOW_STEP
+        p = points[source]
+        r = np.linalg.norm(p, axis=1, keepdims=True)
+        r[r == 0] = 1.0
+        self.points = (p[None] * (1.0 + steps[:, None, None] / r[None])).reshape(-1, 3)
+        self.labels = np.tile(labels[source], len(steps))
+        self.depths = np.repeat(steps, len(source))
+        self.near = cKDTree(self.points).query_ball_point(centres, reach) if len(self.points) else None
+
+    def of(self, i: int, segment: int) -> np.ndarray:
+        if self.near is None:
+            return self.points
+        idx = np.asarray(self.near[i], dtype=np.int64)
+        own = (self.labels[idx] == segment) | (self.labels[idx] == -2)
+        keep = self.depths[idx] <= np.where(own, self.own_depth, self.depth) + 1e-9
+        return self.points[idx[keep]]

@@ -172,6 +172,11 @@ class GraspGeneratorConfig:
     # score is multiplied by 0.3 per failed check (the hand inside the cloud at the commanded opening and
     # fully open; the contact's surface outside the friction cone).
     cloud_check: bool = True
+    # Contact-GraspNet, with cloud_check: [m] the hand must also clear the space hidden behind the seen
+    # points of other objects up to this depth along the camera ray (0: the seen points alone) ...
+    shadow_depth: float = 0.04
+    # ... and behind those of its own target up to this depth.
+    own_shadow_depth: float = 0.01
     # Contact-GraspNet: prefer grasps from above, score x (1 + w max(0, approach . down)) / (1 + w), as the
     # antipodal baseline does (0: off).
     top_down_weight: float = 2.0
@@ -458,6 +463,10 @@ def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
     if not 0 <= scenario.grasp_generator.reorient_deg <= 90:
         _fail(source, "grasp_generator.reorient_deg",
               f"expected 0 .. 90 degrees, got {scenario.grasp_generator.reorient_deg}")
+    for key in ("shadow_depth", "own_shadow_depth"):
+        if not 0 <= getattr(scenario.grasp_generator, key) <= 0.2:
+            _fail(source, f"grasp_generator.{key}",
+                  f"expected 0 .. 0.2 m, got {getattr(scenario.grasp_generator, key)}")
     if not 0 <= scenario.grasp_generator.seat_depth <= 0.05:
         _fail(source, "grasp_generator.seat_depth",
               f"expected 0 .. 0.05 m, got {scenario.grasp_generator.seat_depth}")

@@ -11,8 +11,9 @@ in the paper: the filter downstream gets candidates on an object the network is 
 in the paper follow, all on by default: ``refine_widths`` widens and re-centres along its closing axis a
 grasp whose object's observed points would stay inside a finger even with the hand fully open
 (:func:`grasping.refine.refine_widths`), and ``cloud_check`` ranks down the grasps that the observed cloud
-rules out (:func:`grasping.verify.check_grasps`: hand boxes not clear of it at the commanded opening nor
-fully open; the contact's observed surface outside the friction cone): each failed check multiplies the
+rules out (:func:`grasping.verify.check_grasps`: hand boxes not clear of it, nor of the space hidden behind
+it up to ``shadow_depth`` / ``own_shadow_depth``, at the commanded opening nor fully open; the contact's
+observed surface outside the friction cone): each failed check multiplies the
 score by ``CHECK_PENALTY``, so they stay available after the grasps that pass. Given the direction ``up_C``
 (against gravity, in C), a third step prefers grasps from above as the antipodal baseline does: each score
 is multiplied by (1 + w max(0, <approach, -up>)) / (1 + w), w = ``top_down_weight``. With ``reorient`` > 0
@@ -68,6 +69,12 @@ class ContactGraspNetGenerator:
     observed normal lies outside the friction cone (:func:`grasping.verify.check_grasps`); off keeps the
     network's scores.
 
+    ``shadow_depth``, ``own_shadow_depth`` (m): with ``cloud_check``, the hand must also clear the space
+    hidden behind the observed points of other segments up to ``shadow_depth`` along the camera ray, and
+    behind its own segment's up to ``own_shadow_depth`` (:func:`grasping.verify.check_grasps`); 0 and 0
+    check the observed points alone. Chosen on the validation split (4 cm and 1 cm: top-1 analytic 63.6 %
+    against 60.1 %; see the model card).
+
     ``top_down_weight``: w of the top-down preference (module docstring), applied when ``predict`` is
     given ``up_C``; 0 turns it off. On a validation split of held-out scenes, w = 2 raised the top-1
     analytic success from 54.8 % to 57.7 % (w = 0.5-1: 57.2 %, w = 4: 57.7 %); see the model card.
@@ -101,7 +108,7 @@ class ContactGraspNetGenerator:
                  region_edge: tuple[float, float] = (0.3, 0.6), refine_widths: bool = True,
                  cloud_check: bool = True, top_down_weight: float = 2.0,
                  reorient: float = float(np.radians(60.0)), keep_best: int = 20, seat_depth: float = 0.015,
-                 level: float = 0.0):
+                 level: float = 0.0, shadow_depth: float = 0.04, own_shadow_depth: float = 0.01):
         if not 0.0 <= fallback_threshold <= score_threshold <= 1.0:
             raise ValueError("need 0 <= fallback_threshold <= score_threshold <= 1, got "
                              f"{fallback_threshold} and {score_threshold}")
@@ -120,6 +127,9 @@ class ContactGraspNetGenerator:
             raise ValueError(f"level must be in [0, pi/2] rad, got {level}")
         if not 0 <= reorient <= np.pi / 2:
             raise ValueError(f"reorient must be in [0, pi/2] rad, got {reorient}")
+        if not (0 <= shadow_depth <= 0.2 and 0 <= own_shadow_depth <= 0.2):
+            raise ValueError(f"shadow_depth and own_shadow_depth must be in [0, 0.2] m, got {shadow_depth} and "
+                             f"{own_shadow_depth}")
         if precision not in ("auto", "float32", "bfloat16"):
             raise ValueError(f"precision must be 'auto', 'float32' or 'bfloat16', got {precision!r}")
         self.device = torch.device(device)
@@ -141,6 +151,8 @@ class ContactGraspNetGenerator:
         self.keep_best = int(keep_best)
         self.seat_depth = float(seat_depth)
         self.level = float(level)
+        self.shadow_depth = float(shadow_depth)
+        self.own_shadow_depth = float(own_shadow_depth)
 
     @classmethod
     def from_checkpoint(cls, path: str | Path | None = None, device: str | torch.device = "cpu",
@@ -191,7 +203,8 @@ class ContactGraspNetGenerator:
         if self.seat_depth > 0:
             grasps = seat_grasps(grasps, points, segs, seat=self.seat_depth)
         if self.cloud_check and len(grasps):
-            checks = check_grasps(grasps, points)
+            checks = check_grasps(grasps, points, segments=segs, shadow_depth=self.shadow_depth,
+                                  own_shadow_depth=self.own_shadow_depth)
             failed = (~checks.clear).astype(int) + (~checks.friction).astype(int)
             grasps = dataclasses.replace(grasps, scores=grasps.scores * CHECK_PENALTY ** failed)
         if up is not None and self.top_down_weight > 0 and len(grasps):

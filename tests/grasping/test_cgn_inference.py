@@ -202,8 +202,12 @@ def test_cloud_check_ranks_down_the_grasps_the_cloud_rules_out(scene_cloud):
     segs[segs == 0] = -1
     raw = _gen(net).predict(scene_cloud.points_C, segments=segs, seed=2)
     checked = ContactGraspNetGenerator(net, seat_depth=0.0).predict(scene_cloud.points_C, segments=segs, seed=2)
-    r = check_grasps(raw, scene_cloud.points_C)
+    gen = ContactGraspNetGenerator(net, seat_depth=0.0)
+    r = check_grasps(raw, scene_cloud.points_C, segments=segs, shadow_depth=gen.shadow_depth,
+                     own_shadow_depth=gen.own_shadow_depth)
     assert 0 < r.passed.sum() < len(raw) and (~r.clear).any() and (~r.friction).any()
+    seen_only = check_grasps(raw, scene_cloud.points_C)      # the hidden space rules out more grasps
+    assert (seen_only.clear & ~r.clear).any() and not (r.clear & ~seen_only.clear).any()
     expected = raw.scores * CHECK_PENALTY ** ((~r.clear).astype(int) + (~r.friction).astype(int))
     order = np.argsort(-expected, kind="stable")
     np.testing.assert_allclose(checked.scores, expected[order])

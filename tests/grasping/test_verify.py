@@ -93,3 +93,61 @@ def test_points_at_the_far_corners_of_the_hand_are_seen():
         corner = box.center + box.size / 2 * np.array([1.0, 1.0, -1.0]) * 0.999
         r = check_grasps(_grasps([0.075], [side]), np.concatenate([block, [corner]]))
         assert not r.clear[0], box.name
+
+
+def _patch(x, y, z, spacing=0.002):
+    """A grid of points at depth z_C (camera at the origin, looking along +z_C) over x and y ranges (m)."""
+    X, Y = np.meshgrid(np.arange(x[0], x[1] + 1e-9, spacing), np.arange(y[0], y[1] + 1e-9, spacing))
+    return np.column_stack([X.ravel(), Y.ravel(), np.full(X.size, z)])
+
+
+def _side_grasp(width):
+    """A grasp X_CG from the side (approach +x_C, closing axis +y_C) with its pad centre at (0, 0, 1) m in C,
+    on segment 0."""
+    X = np.eye(4)
+    X[:3, :3] = np.column_stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+    X[:3, 3] = [-D, 0.0, 1.0]
+    return _grasps([width], [[0.0, -0.02, 1.0]], X[None])
+
+
+def test_the_space_hidden_behind_a_neighbour_counts_as_occupied_up_to_shadow_depth():
+    target = _patch((-0.02, 0.02), (-0.02, 0.02), 0.98)      # the seen face of a 4 cm block, segment 0
+    # a neighbour (segment 1) 2.65 cm in front of the left finger's margin-grown face (z_C 0.9865), at the
+    # commanded opening and fully open alike, beside the palm; none of its own points is in the hand
+    neighbour = _patch((-0.032, -0.014), (0.03, 0.07), 0.96)
+    points = np.concatenate([target, neighbour])
+    segments = np.concatenate([np.zeros(len(target), int), np.ones(len(neighbour), int)])
+    grasp = _side_grasp(0.04)
+    assert check_grasps(grasp, points).opening[0] == pytest.approx(0.05)
+    for depth, clear in ((0.02, True), (0.03, False), (0.04, False)):
+        r = check_grasps(grasp, points, segments=segments, shadow_depth=depth)
+        assert r.clear[0] == clear, depth
+    # the grasp's own segment gets own_shadow_depth: the neighbour counted as the target hides only 1 cm
+    own = np.zeros(len(points), int)
+    assert check_grasps(grasp, points, segments=own, shadow_depth=0.04, own_shadow_depth=0.01).clear[0]
+    # without segments every point is the grasp's own; unsegmented points (-1) hide nothing
+    assert check_grasps(grasp, points, shadow_depth=0.04, own_shadow_depth=0.01).clear[0]
+    assert not check_grasps(grasp, points, shadow_depth=0.04, own_shadow_depth=0.04).clear[0]
+    unsegmented = np.where(segments == 1, -1, 0)
+    assert check_grasps(grasp, points, segments=unsegmented, shadow_depth=0.2, own_shadow_depth=0.2).clear[0]
+
+
+def test_a_pad_right_behind_the_targets_seen_face_is_clear_only_fully_open():
+    target = _patch((-0.02, 0.02), (-0.02, 0.02), 0.98)
+    segments = np.zeros(len(target), int)
+    grasp = _side_grasp(0.02)                                # commanded 3 cm on a 4 cm block
+    assert check_grasps(grasp, target, segments=segments).opening[0] == pytest.approx(0.03)
+    r = check_grasps(grasp, target, segments=segments, own_shadow_depth=0.01)
+    assert r.clear[0] and r.opening[0] == gripper.MAX_OPENING  # the pads sit 1.1 cm behind the face
+    # fully open the fingers pass beside the block's silhouette, however deep its shadow
+    assert check_grasps(grasp, target, segments=segments, own_shadow_depth=0.2).opening[0] == gripper.MAX_OPENING
+
+
+def test_bad_shadow_arguments_are_errors():
+    target = _patch((-0.02, 0.02), (-0.02, 0.02), 0.98)
+    with pytest.raises(ValueError, match="shadow_depth and own_shadow_depth"):
+        check_grasps(_side_grasp(0.04), target, shadow_depth=-0.01)
+    with pytest.raises(ValueError, match="shadow_depth and own_shadow_depth"):
+        check_grasps(_side_grasp(0.04), target, own_shadow_depth=0.5)
+    with pytest.raises(ValueError, match=r"segments must have shape \(441,\)"):
+        check_grasps(_side_grasp(0.04), target, segments=np.zeros(3, int), shadow_depth=0.04)

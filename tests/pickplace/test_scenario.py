@@ -120,6 +120,8 @@ def test_wrong_mesh_suffix(tmp_path):
     ("grasp_generator: {keep_best: -3}\n", "grasp_generator.keep_best: expected an integer >= 0, got -3"),
     ("grasp_generator: {seat_depth: 0.3}\n", "grasp_generator.seat_depth: expected 0 .. 0.05 m, got 0.3"),
     ("grasp_generator: {level_deg: -5}\n", "grasp_generator.level_deg: expected 0 .. 90 degrees, got -5"),
+    ("grasp_generator: {shadow_depth: -0.01}\n", "grasp_generator.shadow_depth: expected 0 .. 0.2 m, got -0.01"),
+    ("grasp_generator: {own_shadow_depth: 1}\n", "grasp_generator.own_shadow_depth: expected 0 .. 0.2 m, got 1"),
     ("grasp_generator: {max_grasps: 0}\n", "grasp_generator.max_grasps: expected an integer >= 1"),
     ("grasp_generator: {region_edge: [0.6, 0.3]}\n", "grasp_generator.region_edge: expected [min, max]"),
     ("plant_config: {time_step: 0.0}\n", "plant_config.time_step: expected a discrete plant"),
@@ -158,7 +160,7 @@ def test_grasp_generator_defaults_match_the_generator():
     own = {k: p.default for k, p in inspect.signature(ContactGraspNetGenerator).parameters.items()}
     config = GraspGeneratorConfig()
     for key in ("score_threshold", "fallback_threshold", "keep_best", "max_grasps", "refine_widths", "cloud_check",
-                "top_down_weight", "seat_depth"):
+                "top_down_weight", "seat_depth", "shadow_depth", "own_shadow_depth"):
         assert getattr(config, key) == own[key], key
     assert np.radians(config.reorient_deg) == pytest.approx(own["reorient"])
     assert np.radians(config.level_deg) == pytest.approx(own["level"])
