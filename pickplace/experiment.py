@@ -151,8 +151,9 @@ def run_attempt(scenario: Scenario, scene_name: str, poses: dict[str, list[float
     label = int(station.object_body(target).index())
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)
+    others = [int(station.object_body(name).index()) for name in station.objects if name != target]
     sequencer = builder.AddSystem(PickSequencer(planning, generate, target, label, scene.robot.initial_positions,
-                                                scene.planner, seed=seed))
+                                                scene.planner, seed=seed, other_labels=others))
     d = station.diagram
     camera = station.camera_names[0]
     builder.Connect(d.GetOutputPort("arm.state"), sequencer.GetInputPort("arm.state"))

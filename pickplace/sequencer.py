@@ -20,6 +20,7 @@ import enum
 import functools
 import importlib
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -146,12 +147,17 @@ class PickSequencer(LeafSystem):
 
     def __init__(self, scene: PlanningScene, generate, target: str, target_label: int, q_home,
                  planner: PlannerConfig | None = None, seed: int = 0, max_plans: int = 5,
-                 period: float = 0.01, min_visible_points: int = 30):
+                 period: float = 0.01, min_visible_points: int = 30, other_labels: Sequence[int] = ()):
         """`generate(points_C, segments=, seed=, up_C=) -> GraspSet` (see make_grasp_generator); the
-        target's points get segment 0, all others -1; up_C is world +z in the camera frame."""
+        target's points get segment 0, those of the other objects (label values `other_labels`) -2, -3, ...
+        (objects not to grasp: Contact-GraspNet's cloud check counts the space hidden behind them as
+        occupied), the rest (table, bin, robot) -1; up_C is world +z in the camera frame."""
         super().__init__()
         self._scene, self._generate, self._planner = scene, generate, planner or PlannerConfig()
         self._target, self._label, self._q_home = target, int(target_label), np.asarray(q_home, float)
+        self._other_labels = [int(label) for label in other_labels]
+        if self._label in self._other_labels:
+            raise ValueError(f"other_labels {self._other_labels} include the target's label {self._label}")
         self._seed, self._max_plans = seed, max_plans
         self._min_visible = min_visible_points
         self.DeclareVectorInputPort("arm.state", 14)
@@ -276,7 +282,10 @@ class PickSequencer(LeafSystem):
             return self._finish(s, Cause.NOT_VISIBLE, t, q)
 
         t0 = time.perf_counter()
-        grasps_C: GraspSet = self._generate(points_C, segments=segments, seed=self._seed,
+        objects = segments.copy()
+        for k, label in enumerate(self._other_labels):
+            objects[labels[valid] == label] = -2 - k
+        grasps_C: GraspSet = self._generate(points_C, segments=objects, seed=self._seed,
                                             up_C=up_in_camera(X_WC.rotation().matrix()))
         grasps_C = grasps_C.select(grasps_C.segment_ids == 0)
         record.timings["generate"] = time.perf_counter() - t0

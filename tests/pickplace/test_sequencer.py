@@ -25,10 +25,10 @@ def view(demo_path):
     return scenario, ports, labels, make_planning_scene(scenario)
 
 
-def run(view, generate, target="tomato_soup_can", label=None, until=0.2):
+def run(view, generate, target="tomato_soup_can", label=None, until=0.2, **kwargs):
     scenario, ports, labels, scene = view
     sequencer = PickSequencer(scene, generate, target, labels[target] if label is None else label,
-                              scenario.robot.initial_positions, scenario.planner, seed=2)
+                              scenario.robot.initial_positions, scenario.planner, seed=2, **kwargs)
     simulator = Simulator(sequencer)
     context = simulator.get_mutable_context()
     for port, name in [("arm.state", "arm.state"), ("hand.state", "hand.state"),
@@ -78,3 +78,28 @@ def test_plans_and_starts_the_approach(view):
     assert np.linalg.norm(q_d[7:]) > 1e-3
     width = sequencer.GetOutputPort("hand.width").Eval(context)[0]
     assert width == pytest.approx(min(OPEN_WIDTH, record.grasp["width"] + scenario.planner.width_margin))
+
+
+def test_the_generator_sees_the_other_objects_as_negative_segments(view):
+    scenario, ports, labels, scene = view
+    seen = {}
+
+    def generate(points_C, segments, seed, up_C):
+        seen["segments"] = segments.copy()
+        return GraspSet.empty("C")
+
+    target = "tomato_soup_can"
+    others = [labels[n] for n in labels if n != target]
+    sequencer, context = run(view, generate, target, other_labels=others)
+    image = ports["camera0.label_image"].data[:, :, 0].reshape(-1)
+    valid = np.isfinite(ports["camera0.point_cloud_C"].xyzs().T).all(axis=1)
+    expected = np.full(int(valid.sum()), -1)
+    expected[image[valid] == labels[target]] = 0
+    for k, label in enumerate(others):
+        expected[image[valid] == label] = -2 - k
+    np.testing.assert_array_equal(seen["segments"], expected)
+    assert (expected <= -2).sum() > 100 and (expected == 0).sum() > 100 and (expected == -1).sum() > 100
+    assert sequencer.GetOutputPort("record").Eval(context).cause == "no_grasp_on_target"
+    with pytest.raises(ValueError, match="include the target's label"):
+        PickSequencer(scene, generate, target, labels[target], scenario.robot.initial_positions,
+                      other_labels=[labels[target]])
