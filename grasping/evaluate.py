@@ -127,7 +127,7 @@ def _labels_at(geo: SceneGeometry, X_WG: np.ndarray, openings: np.ndarray, mu: f
 def load_generators(checkpoint: str | None, device: str = "cpu", baseline: bool = True, forward_passes: int = 1,
                     refine_widths: bool = True, cloud_check: bool = True, top_down_weight: float = 2.0,
                     reorient_deg: float = 60.0, keep_best: int = 20, seat_depth: float = 0.015,
-                    level_deg: float = 0.0, shadow_depth: float = 0.04, own_shadow_depth: float = 0.01) -> dict:
+                    level_deg: float = 30.0, shadow_depth: float = 0.04, own_shadow_depth: float = 0.01) -> dict:
     gens = {}
     if checkpoint:
         from grasping.contact_graspnet.inference import ContactGraspNetGenerator
@@ -324,7 +324,7 @@ def arguments() -> argparse.ArgumentParser:
     p.add_argument("--reorient-deg", type=float, default=60.0,
                    help="Contact-GraspNet's copies of each grasp turned towards an approach from above, "
                         "up to this angle (0: none); default %(default)s")
-    p.add_argument("--level-deg", type=float, default=0.0,
+    p.add_argument("--level-deg", type=float, default=30.0,
                    help="with --reorient-deg, a second copy of each grasp with its closing axis first turned "
                         "towards the horizontal by up to this angle (0: none); default %(default)s")
     p.add_argument("--keep-best", type=int, default=20,

@@ -185,8 +185,8 @@ class GraspGeneratorConfig:
     reorient_deg: float = 60.0
     # Contact-GraspNet: with reorient_deg, a second copy of each grasp whose closing axis is first turned towards
     # the horizontal by up to this many degrees (a grasp closing on a slant, copied to one from straight
-    # above; 0: none; 30 is measured in the model card).
-    level_deg: float = 0.0
+    # above; 0: none; the model card measures 30).
+    level_deg: float = 30.0
     # Contact-GraspNet: [m] slide a grasp along its approach (up to 2 cm, the hand clear of the cloud) until
     # its pads reach this far past the nearest seen point of the target between the fingers (0: off).
     seat_depth: float = 0.015

@@ -93,8 +93,8 @@ class ContactGraspNetGenerator:
     ``level``: with ``reorient``, a second copy of each grasp whose closing axis is first turned towards the
     horizontal, by at most this angle (rad; :func:`levelled`), then turned as the first copy, so that a
     grasp whose fingers close on a slant (a tool lying flat) can also come from straight above; 0 makes
-    no second copy. Off by default: at 30 deg, two picks more in paired replays of the experiment's first
-    attempts and one fewer in a full run (model card).
+    no second copy. 30 deg by default: on the held-out test scenes top-1 physics +2.2 points, top-10 +3.2;
+    in two full runs of the experiment 2 fewer attempts each, the picks -1 and equal (model card).
 
     ``reorient``: the largest turn (rad, <= pi/2) of the copies made towards an approach from above
     (module docstring), applied when ``predict`` is given ``up_C``; 0 makes none. At 60 deg (the default)
@@ -108,7 +108,7 @@ class ContactGraspNetGenerator:
                  region_edge: tuple[float, float] = (0.3, 0.6), refine_widths: bool = True,
                  cloud_check: bool = True, top_down_weight: float = 2.0,
                  reorient: float = float(np.radians(60.0)), keep_best: int = 20, seat_depth: float = 0.015,
-                 level: float = 0.0, shadow_depth: float = 0.04, own_shadow_depth: float = 0.01):
+                 level: float = float(np.radians(30.0)), shadow_depth: float = 0.04, own_shadow_depth: float = 0.01):
         if not 0.0 <= fallback_threshold <= score_threshold <= 1.0:
             raise ValueError("need 0 <= fallback_threshold <= score_threshold <= 1, got "
                              f"{fallback_threshold} and {score_threshold}")

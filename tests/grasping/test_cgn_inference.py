@@ -270,14 +270,15 @@ def test_reorient_adds_turned_copies(scene_cloud):
     plain = ContactGraspNetGenerator(net, cloud_check=False, top_down_weight=0.0, reorient=0.0,
                                      seat_depth=0.0).predict(scene_cloud.points_C, segs, seed=2, up_C=up_C)
     more = ContactGraspNetGenerator(net, cloud_check=False, top_down_weight=0.0, reorient=np.radians(45),
-                                    seat_depth=0.0).predict(scene_cloud.points_C, segs, seed=2, up_C=up_C)
+                                    seat_depth=0.0, level=0.0).predict(scene_cloud.points_C, segs, seed=2, up_C=up_C)
     assert len(more) == 2 * len(plain)
     expected = GraspSet.concatenate([plain, tilted_towards(plain, -up_C, np.radians(45))])
     key = lambda s: sorted(map(tuple, np.round(s.X.reshape(len(s), -1), 9)))  # noqa: E731
     assert key(more) == key(expected)
     assert len(ContactGraspNetGenerator(net, reorient=1.0).predict(scene_cloud.points_C, segs, seed=2)) == \
         len(ContactGraspNetGenerator(net).predict(scene_cloud.points_C, segs, seed=2))   # no up_C: no copies
-    assert ContactGraspNetGenerator(net).reorient == pytest.approx(np.radians(60))      # the default
+    assert ContactGraspNetGenerator(net).reorient == pytest.approx(np.radians(60))      # the defaults
+    assert ContactGraspNetGenerator(net).level == pytest.approx(np.radians(30))
     level = ContactGraspNetGenerator(net, cloud_check=False, top_down_weight=0.0, reorient=np.radians(45),
                                      seat_depth=0.0, level=np.radians(30)).predict(scene_cloud.points_C, segs,
                                                                                    seed=2, up_C=up_C)
