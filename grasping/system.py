@@ -2,7 +2,8 @@
 
 Input ports: ``point_cloud`` (abstract drake PointCloud, points in C, metres; NaN/inf points are
 ignored), ``X_WC`` (abstract RigidTransform, camera pose in W) and the optional ``segments`` (abstract
-np.ndarray (N,) of integer segment ids in the cloud's point order, -1 = none; unconnected = no segments).
+np.ndarray (N,) of integer segment ids in the cloud's point order: >= 0 objects to grasp, <= -2 objects
+not to grasp (obstacles the generator may reason about), -1 = none; unconnected = no segments).
 Output port: ``grasps_W`` (abstract GraspSet of X_WG, frame "W"). The output is cached and recomputed
 only when an input changes. The generator is also given the upward direction of W (+z, against
 gravity) in C, ``up_C`` = R_CW [0, 0, 1].

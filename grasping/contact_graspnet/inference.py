@@ -162,7 +162,9 @@ class ContactGraspNetGenerator:
 
     def predict(self, points_C: np.ndarray, segments: np.ndarray | None = None, local_regions: bool = False,
                 seed: int = 0, frame: str = "C", up_C: np.ndarray | None = None) -> GraspSet:
-        """Grasps X_CG for a cloud ``points_C`` (N, 3) in metres; ``segments`` (N,) integer ids, -1 = none.
+        """Grasps X_CG for a cloud ``points_C`` (N, 3) in metres; ``segments`` (N,) integer ids: grasps are made
+        for ids >= 0; ids <= -2 are objects not to grasp, whose hidden space the cloud check still counts;
+        -1 = none (table, background).
 
         Non-finite points are ignored; a cloud with fewer than ``min_points`` finite points gives an empty
         set. ``local_regions`` (needs segments) runs the network once per segment on its local region.
