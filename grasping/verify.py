@@ -110,7 +110,8 @@ class _Shadows:
     def __init__(self, points: np.ndarray, segments: np.ndarray | None, depth: float, own_depth: float,
                  centres: np.ndarray, reach: float):
         self.depth, self.own_depth = depth, own_depth
-        labels = np.full(len(points), -2) if segments is None else np.asarray(segments).astype(np.int64)
+        self.all_own = segments is None
+        labels = np.zeros(len(points), np.int64) if segments is None else np.asarray(segments).astype(np.int64)
         source = np.flatnonzero(labels != -1) if max(depth, own_depth) > 0 else np.zeros(0, int)
         steps = np.arange(1, int(np.floor(max(depth, own_depth) / SHADOW_STEP + 1e-9)) + 1) * SHADOW_STEP
         p = points[source]
@@ -125,6 +126,6 @@ class _Shadows:
         if self.near is None:
             return self.points
         idx = np.asarray(self.near[i], dtype=np.int64)
-        own = (self.labels[idx] == segment) | (self.labels[idx] == -2)
+        own = True if self.all_own else self.labels[idx] == segment
         keep = self.depths[idx] <= np.where(own, self.own_depth, self.depth) + 1e-9
         return self.points[idx[keep]]

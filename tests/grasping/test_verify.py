@@ -151,3 +151,14 @@ def test_bad_shadow_arguments_are_errors():
         check_grasps(_side_grasp(0.04), target, own_shadow_depth=0.5)
     with pytest.raises(ValueError, match=r"segments must have shape \(441,\)"):
         check_grasps(_side_grasp(0.04), target, segments=np.zeros(3, int), shadow_depth=0.04)
+
+
+def test_obstacle_segments_below_minus_one_are_other_objects():
+    """Ids <= -2 (objects not to grasp, as the pick sequencer labels them) hide shadow_depth, not own_shadow_depth."""
+    target = _patch((-0.02, 0.02), (-0.02, 0.02), 0.98)
+    neighbour = _patch((-0.032, -0.014), (0.03, 0.07), 0.96)
+    points = np.concatenate([target, neighbour])
+    for obstacle in (-2, -3):
+        segments = np.concatenate([np.zeros(len(target), int), np.full(len(neighbour), obstacle)])
+        r = check_grasps(_side_grasp(0.04), points, segments=segments, shadow_depth=0.04, own_shadow_depth=0.01)
+        assert not r.clear[0], obstacle
