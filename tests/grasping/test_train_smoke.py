@@ -99,3 +99,19 @@ def test_finetune_config_starts_from_the_shipped_checkpoint():
     state = T.initial_weights(cfg["init"], net_cfg, torch.device("cpu"))
     assert set(state) == set(ContactGraspNet(net_cfg).state_dict())
     assert cfg["optim"]["lr"] < T.load_config(T.REPO / "grasping" / "configs" / "cpu_small.yaml")["optim"]["lr"]
+
+
+def test_every_shipped_config_builds_its_network():
+    configs = sorted((T.REPO / "grasping" / "configs").glob("*.yaml"))
+    assert {c.stem for c in configs} >= {"cpu_small", "cpu_medium", "paper", "tiny", "finetune"}
+    nets = {c.stem: T.model_config(T.load_config(c)["model"]) for c in configs}
+    paper, small, medium = nets["paper"], nets["cpu_small"], nets["cpu_medium"]
+    # cpu_medium: the paper's MLP widths at cpu_small's point counts and neighbourhoods
+    assert medium.n_points == small.n_points == 8192
+    assert [lv.mlps for lv in medium.set_abstraction] == [lv.mlps for lv in paper.set_abstraction]
+    assert [(lv.n_centroids, lv.n_samples) for lv in medium.set_abstraction] == \
+        [(lv.n_centroids, lv.n_samples) for lv in small.set_abstraction]
+    assert (medium.global_mlp, medium.fp_mlps, medium.head_hidden) == (paper.global_mlp, paper.fp_mlps,
+                                                                        paper.head_hidden)
+    count = lambda cfg: sum(p.numel() for p in ContactGraspNet(cfg).parameters())  # noqa: E731
+    assert count(small) < count(medium) == count(paper)   # the point counts change no weight
