@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import copy
 import csv
+import dataclasses
 import json
 import os
 import sys
@@ -31,25 +32,36 @@ import torch
 
 from grasping.contact_graspnet.checkpoint import load_checkpoint, save_checkpoint
 from grasping.contact_graspnet.losses import GraspTargets, LossWeights, contact_graspnet_loss
-from grasping.contact_graspnet.model import ContactGraspNet, ContactGraspNetConfig, SetAbstractionConfig
+from grasping.contact_graspnet.model import (
+    PAPER_SET_ABSTRACTION,
+    ContactGraspNet,
+    ContactGraspNetConfig,
+    SetAbstractionConfig,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 
+# Half-width MLPs, 8192 input points, 1024 contact candidates, [16, 32, 64] samples per branch.
+_CPU_SMALL = ContactGraspNetConfig(
+    n_points=8192,
+    set_abstraction=(
+        SetAbstractionConfig(1024, (0.02, 0.04, 0.08), (16, 32, 64),
+                             ((16, 16, 32), (32, 32, 64), (32, 48, 64))),
+        SetAbstractionConfig(256, (0.04, 0.08, 0.16), (16, 32, 64),
+                             ((32, 32, 64), (64, 64, 128), (64, 64, 128))),
+        SetAbstractionConfig(64, (0.08, 0.16, 0.32), (16, 32, 64),
+                             ((32, 32, 64), (64, 64, 128), (64, 64, 128))),
+    ),
+    global_mlp=(128, 256, 512), fp_mlps=((128, 128), (128, 64), (64, 64, 64)), head_hidden=64,
+    head_dropout=0.3)
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": ContactGraspNetConfig().to_dict(),
-    # Half-width MLPs, 8192 input points, 1024 contact candidates, [16, 32, 64] samples per branch.
-    "cpu_small": ContactGraspNetConfig(
-        n_points=8192,
-        set_abstraction=(
-            SetAbstractionConfig(1024, (0.02, 0.04, 0.08), (16, 32, 64),
-                                 ((16, 16, 32), (32, 32, 64), (32, 48, 64))),
-            SetAbstractionConfig(256, (0.04, 0.08, 0.16), (16, 32, 64),
-                                 ((32, 32, 64), (64, 64, 128), (64, 64, 128))),
-            SetAbstractionConfig(64, (0.08, 0.16, 0.32), (16, 32, 64),
-                                 ((32, 32, 64), (64, 64, 128), (64, 64, 128))),
-        ),
-        global_mlp=(128, 256, 512), fp_mlps=((128, 128), (128, 64), (64, 64, 64)), head_hidden=64,
-        head_dropout=0.3).to_dict(),
+    "cpu_small": _CPU_SMALL.to_dict(),
+    # The paper's MLP widths (2.3 M parameters) at cpu_small's point counts, centroids and samples.
+    "cpu_medium": dataclasses.replace(
+        ContactGraspNetConfig(), n_points=_CPU_SMALL.n_points,
+        set_abstraction=tuple(dataclasses.replace(paper, n_centroids=small.n_centroids, n_samples=small.n_samples)
+                              for paper, small in zip(PAPER_SET_ABSTRACTION, _CPU_SMALL.set_abstraction))).to_dict(),
     # For tests: a few thousand parameters, 1024 points.
     "tiny": ContactGraspNetConfig(
         n_points=1024,

@@ -12,12 +12,7 @@ seed: 0
 device: auto
 threads: 2           # 2.0 it/s; give it both cores
 model:
-  preset: paper
-  n_points: 8192
-  set_abstraction:
-    - {n_centroids: 1024, radii: [0.02, 0.04, 0.08], n_samples: [16, 32, 64], mlps: [[32, 32, 64], [64, 64, 128], [64, 96, 128]]}
-    - {n_centroids: 256, radii: [0.04, 0.08, 0.16], n_samples: [16, 32, 64], mlps: [[64, 64, 128], [128, 128, 256], [128, 128, 256]]}
-    - {n_centroids: 64, radii: [0.08, 0.16, 0.32], n_samples: [16, 32, 64], mlps: [[64, 64, 128], [128, 128, 256], [128, 128, 256]]}
+  preset: cpu_medium   # grasping.train PRESETS
 data:
   train: .cache/grasping/datasets/train
   val: .cache/grasping/datasets/heldout_val

@@ -113,5 +113,5 @@ def test_every_shipped_config_builds_its_network():
         [(lv.n_centroids, lv.n_samples) for lv in small.set_abstraction]
     assert (medium.global_mlp, medium.fp_mlps, medium.head_hidden) == (paper.global_mlp, paper.fp_mlps,
                                                                         paper.head_hidden)
-    count = lambda cfg: sum(p.numel() for p in ContactGraspNet(cfg).parameters())  # noqa: E731
+    count = lambda cfg: sum(p.numel() for p in ContactGraspNet(cfg).parameters())
     assert count(small) < count(medium) == count(paper)   # the point counts change no weight
