@@ -15,7 +15,10 @@ grasps per segment. Each predicted grasp gets
   object alone in the hand; success = hand clear of the scene as above AND still held after the pulls).
 
 Outputs in ``--out``: ``summary.json`` (per generator: top-1 / top-10 precision per object by analytic
-label, top-1 physics success, coverage, the success-vs-coverage curve), ``success_coverage.png``
+label, top-1 physics success, coverage, the success-vs-coverage curve; and, under ``graspable``, the same
+precisions over the visible objects that have at least one ground-truth grasp clear of their scene: an
+object too large for the hand, or boxed in by its neighbours, fails every generator's top-1 alike),
+``records.json`` (per object: ``n_gt``, its ground-truth grasps clear of the scene), ``success_coverage.png``
 (the paper's plot: success rate vs coverage while lowering the score threshold; coverage = fraction of
 ground-truth grasps whose base lies within 2 cm of a predicted grasp's base), ``precision.png``.
 """
@@ -188,6 +191,7 @@ def evaluate(generators: dict, data_dir: Path, n_scenes: int | None = None, view
                     mine = np.flatnonzero(g.segment_ids == k)
                     mine = mine[np.argsort(-g.scores[mine], kind="stable")]
                     top1 = {"scene": si, "view": v, "object": scene.object_ids[k], "n_grasps": int(len(mine)),
+                            "n_gt": int((scene.grasp_object == k).sum()),
                             "top1_analytic": bool(lab["positive"][mine[0]]) if len(mine) else False,
                             "top10_analytic": float(lab["positive"][mine[:10]].mean()) if len(mine) else 0.0,
                             "top1_physics": None}
@@ -249,12 +253,20 @@ def summarize(records: dict) -> dict:
             curve.append({"threshold": float(thr), "success": float(positive[sel].mean()) if sel.any() else 0.0,
                           "coverage": covered / max(1, total)})
         phys = [o["top1_physics"] for o in objs if o["top1_physics"] is not None]
+        graspable = [o for o in objs if o["n_gt"] > 0]
+        graspable_phys = [o["top1_physics"] for o in graspable if o["top1_physics"] is not None]
         out[name] = {
             "n_objects": len(objs), "n_grasps": len(grasps),
             "top1_analytic": float(np.mean([o["top1_analytic"] for o in objs])) if objs else float("nan"),
             "top10_analytic": float(np.mean([o["top10_analytic"] for o in objs])) if objs else float("nan"),
             "top1_physics": float(np.mean(phys)) if phys else None,
             "objects_with_grasps": float(np.mean([o["n_grasps"] > 0 for o in objs])) if objs else float("nan"),
+            "graspable": {
+                "n_objects": len(graspable),
+                "top1_analytic": float(np.mean([o["top1_analytic"] for o in graspable])) if graspable else None,
+                "top10_analytic": float(np.mean([o["top10_analytic"] for o in graspable])) if graspable else None,
+                "top1_physics": float(np.mean(graspable_phys)) if graspable_phys else None,
+            },
             "success_all": float(positive.mean()) if len(positive) else float("nan"),
             "coverage_all": curve[-1]["coverage"] if curve else 0.0,
             "seconds_per_view": float(np.mean([c["seconds"] for c in rec["coverage"]])) if rec["coverage"] else None,
@@ -284,10 +296,12 @@ def plot(summary: dict, out: Path) -> None:
     plt.close(fig)
     fig, ax = plt.subplots(figsize=(5, 3.5))
     names = list(summary)
-    keys = ["top1_analytic", "top10_analytic", "top1_physics"]
-    for j, key in enumerate(keys):
-        vals = [summary[n][key] if summary[n][key] is not None else 0.0 for n in names]
-        ax.bar(np.arange(len(names)) + 0.25 * (j - 1), vals, width=0.25, label=key)
+    bars = {"top1_analytic": lambda s: s["top1_analytic"], "top10_analytic": lambda s: s["top10_analytic"],
+            "top1_physics": lambda s: s["top1_physics"],
+            "top1_physics, graspable objects": lambda s: s["graspable"]["top1_physics"]}
+    for j, (label, value) in enumerate(bars.items()):
+        vals = [value(summary[n]) or 0.0 for n in names]
+        ax.bar(np.arange(len(names)) + 0.2 * (j - 1.5), vals, width=0.2, label=label)
     ax.set_xticks(np.arange(len(names)), names)
     ax.set_ylim(0, 1)
     ax.set_ylabel("precision per visible object")
@@ -392,8 +406,11 @@ def main(argv: list[str] | None = None) -> int:
     (out / "records.json").write_text(json.dumps(records))
     plot(summary, out)
     for name, s in summary.items():
+        g = s["graspable"]
         print(f"{name}: top-1 analytic {s['top1_analytic']:.3f}, top-10 {s['top10_analytic']:.3f}, "
-              f"top-1 physics {s['top1_physics']}, coverage {s['coverage_all']:.3f} ({s['n_objects']} objects)")
+              f"top-1 physics {s['top1_physics']}, coverage {s['coverage_all']:.3f} ({s['n_objects']} objects); "
+              f"graspable objects: top-1 analytic {g['top1_analytic']}, top-1 physics {g['top1_physics']} "
+              f"({g['n_objects']} objects)")
     return 0
 
 

@@ -73,6 +73,12 @@ def test_evaluate_cli_writes_summary_and_plots(heldout, tmp_path):
         assert s["n_objects"] >= 1 and 0.0 <= s["top1_analytic"] <= 1.0
         assert all(0.0 <= p["coverage"] <= 1.0 for p in s["curve"])
     assert (out / "success_coverage.png").stat().st_size > 1000 and (out / "precision.png").is_file()
+    # each object's count of ground-truth grasps clear of the scene is the scene file's
+    scene = S.scene_from_file(S.load_scene(heldout / "scene_000000.npz"))
+    objects = json.loads((out / "records.json").read_text())["contact_graspnet"]["objects"]
+    for o in objects:
+        assert o["n_gt"] == int((scene.grasp_object == scene.object_ids.index(o["object"])).sum())
+    assert gens["contact_graspnet"]["graspable"]["n_objects"] == sum(o["n_gt"] > 0 for o in objects)
 
 
 def test_refuses_training_data(tmp_path):
@@ -86,11 +92,27 @@ def test_curve_points_need_enough_grasps():
     scores = np.linspace(1.0, 0.0, 40)
     grasps = [{"scene": 0, "view": 0, "score": float(s), "segment": 0, "positive": i > 0} for i, s in enumerate(scores)]
     rec = {"g": {"grasps": grasps, "objects": [{"top1_analytic": False, "top10_analytic": 0.9, "top1_physics": None,
-                                               "n_grasps": 40}],
+                                               "n_grasps": 40, "n_gt": 4}],
                  "coverage": [{"scores": scores.tolist(), "gt_near": [0, 5, 39, -1], "n_gt": 4, "seconds": 0.1}]}}
     curve = E.summarize(rec)["g"]["curve"]
     assert all(p["success"] > 0.9 for p in curve)          # never the lone failing top grasp
     assert curve[-1]["coverage"] == 0.75 and curve[-1]["success"] == 39 / 40
+
+
+def test_graspable_precision_leaves_out_objects_without_a_ground_truth_grasp():
+    """Three visible objects; the one with no ground-truth grasp clear of its scene fails its top-1 and is
+    left out of the graspable figures only."""
+    objects = [{"top1_analytic": True, "top10_analytic": 0.8, "top1_physics": True, "n_grasps": 30, "n_gt": 120},
+               {"top1_analytic": False, "top10_analytic": 0.4, "top1_physics": True, "n_grasps": 20, "n_gt": 3},
+               {"top1_analytic": False, "top10_analytic": 0.0, "top1_physics": False, "n_grasps": 40, "n_gt": 0}]
+    grasps = [{"scene": 0, "view": 0, "score": 0.5, "segment": 0, "positive": True}]
+    rec = {"g": {"grasps": grasps, "objects": objects,
+                 "coverage": [{"scores": [0.5], "gt_near": [0], "n_gt": 1, "seconds": 0.1}]}}
+    s = E.summarize(rec)["g"]
+    assert s["top1_analytic"] == pytest.approx(1 / 3) and s["top1_physics"] == pytest.approx(2 / 3)
+    g = s["graspable"]
+    assert g["n_objects"] == 2
+    assert g["top1_analytic"] == 0.5 and g["top1_physics"] == 1.0 and g["top10_analytic"] == pytest.approx(0.6)
 
 
 def test_command_line_defaults_match_the_generator():
