@@ -130,10 +130,14 @@ def _labels_at(geo: SceneGeometry, X_WG: np.ndarray, openings: np.ndarray, mu: f
 def load_generators(checkpoint: str | None, device: str = "cpu", baseline: bool = True, forward_passes: int = 1,
                     refine_widths: bool = True, cloud_check: bool = True, top_down_weight: float = 2.0,
                     reorient_deg: float = 60.0, keep_best: int = 20, seat_depth: float = 0.015,
-                    level_deg: float = 30.0, shadow_depth: float = 0.04, own_shadow_depth: float = 0.01) -> dict:
+                    level_deg: float = 30.0, shadow_depth: float = 0.04, own_shadow_depth: float = 0.01,
+                    rescorer: str | None = None) -> dict:
+    """``rescorer``: a re-scorer checkpoint for Contact-GraspNet (``grasping.rescore``; "" = the shipped one,
+    None = none)."""
     gens = {}
     if checkpoint:
         from grasping.contact_graspnet.inference import ContactGraspNetGenerator
+        from grasping.rescore import GraspRescorer
 
         gens["contact_graspnet"] = ContactGraspNetGenerator.from_checkpoint(checkpoint, device=device,
                                                                             forward_passes=forward_passes,
@@ -145,7 +149,10 @@ def load_generators(checkpoint: str | None, device: str = "cpu", baseline: bool 
                                                                             seat_depth=seat_depth,
                                                                             level=np.radians(level_deg),
                                                                             shadow_depth=shadow_depth,
-                                                                            own_shadow_depth=own_shadow_depth)
+                                                                            own_shadow_depth=own_shadow_depth,
+                                                                            rescorer=None if rescorer is None else
+                                                                            GraspRescorer.from_checkpoint(
+                                                                                rescorer or None))
     if baseline:
         from grasping.antipodal import AntipodalGenerator
 
@@ -190,7 +197,7 @@ def evaluate(generators: dict, data_dir: Path, n_scenes: int | None = None, view
                 for k in visible:
                     mine = np.flatnonzero(g.segment_ids == k)
                     mine = mine[np.argsort(-g.scores[mine], kind="stable")]
-                    top1 = {"scene": si, "view": v, "object": scene.object_ids[k], "n_grasps": int(len(mine)),
+                    top1 = {"scene": si, "view": v, "object": scene.object_ids[k], "n_grasps": len(mine),
                             "n_gt": int((scene.grasp_object == k).sum()),
                             "top1_analytic": bool(lab["positive"][mine[0]]) if len(mine) else False,
                             "top10_analytic": float(lab["positive"][mine[:10]].mean()) if len(mine) else 0.0,
@@ -352,6 +359,9 @@ def arguments() -> argparse.ArgumentParser:
                         "the seen points of other objects (0: the seen points alone); default %(default)s")
     p.add_argument("--own-shadow-depth", type=float, default=0.01,
                    help="the same behind the seen points of the grasp's own object; default %(default)s")
+    p.add_argument("--rescorer", default="",
+                   help="Contact-GraspNet's learned re-scorer checkpoint (grasping.rescore; default: the shipped one)")
+    p.add_argument("--no-rescore", action="store_true", help="Contact-GraspNet's scores without the re-scorer")
     p.add_argument("--cache", default=str(S.DEFAULT_CACHE), help="annotation cache (imported meshes live there)")
     p.add_argument("--threads", type=int, default=0)
     return p
@@ -381,7 +391,8 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"--keep-best must be >= 0, got {a.keep_best}")
     gens = load_generators(a.checkpoint, a.device, not a.no_baseline, a.forward_passes, not a.no_refine_widths,
                            not a.no_cloud_check, a.top_down_weight, a.reorient_deg, a.keep_best, a.seat_depth,
-                           a.level_deg, a.shadow_depth, a.own_shadow_depth)
+                           a.level_deg, a.shadow_depth, a.own_shadow_depth,
+                           None if a.no_rescore else a.rescorer)
     if not gens:
         raise SystemExit("nothing to evaluate: give --checkpoint and/or keep the baseline")
     if a.opening_margin < 0:
@@ -401,6 +412,7 @@ def main(argv: list[str] | None = None) -> int:
                                                   "seat_depth": a.seat_depth, "level_deg": a.level_deg,
                                                   "shadow_depth": a.shadow_depth,
                                                   "own_shadow_depth": a.own_shadow_depth,
+                                                  "rescorer": None if a.no_rescore else (a.rescorer or "shipped"),
                                                   "open_wide_retry": not a.no_open_wide_retry,
                                                   "generators": summary}, indent=1))
     (out / "records.json").write_text(json.dumps(records))

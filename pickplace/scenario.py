@@ -190,6 +190,10 @@ class GraspGeneratorConfig:
     # Contact-GraspNet: [m] slide a grasp along its approach (up to 2 cm, the hand clear of the cloud) until
     # its pads reach this far past the nearest seen point of the target between the fingers (0: off).
     seat_depth: float = 0.015
+    # Contact-GraspNet: re-score the grasps with the learned re-scorer (grasping.rescore), a small network
+    # that reads the observed cloud around each hand; rescorer: its checkpoint (empty: the shipped one).
+    rescore: bool = True
+    rescorer: str = ""
 
 
 @dataclass

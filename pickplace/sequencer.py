@@ -111,6 +111,8 @@ def make_grasp_generator(config: GraspGeneratorConfig, kind: str | None = None):
         return AntipodalGenerator(max_grasps=config.max_grasps).predict
     if kind == "contact_graspnet":
         from grasping.contact_graspnet.inference import ContactGraspNetGenerator
+        from grasping.rescore import GraspRescorer
+        rescorer = GraspRescorer.from_checkpoint(config.rescorer or None) if config.rescore else None
         network = ContactGraspNetGenerator.from_checkpoint(config.checkpoint or None,
                                                            score_threshold=config.score_threshold,
                                                            fallback_threshold=config.fallback_threshold,
@@ -125,7 +127,8 @@ def make_grasp_generator(config: GraspGeneratorConfig, kind: str | None = None):
                                                            top_down_weight=config.top_down_weight,
                                                            reorient=np.radians(config.reorient_deg),
                                                            seat_depth=config.seat_depth,
-                                                           level=np.radians(config.level_deg))
+                                                           level=np.radians(config.level_deg),
+                                                           rescorer=rescorer)
         return functools.partial(network.predict, local_regions=config.local_regions)
     module_name, name = kind.split(":")
     try:

@@ -23,7 +23,9 @@ finger line, reached from above, where the network's approach along the camera's
 of the arm's reach (with ``level`` > 0, a second copy is first levelled: :func:`levelled`).
 With ``seat_depth`` > 0 (default 15 mm), a grasp whose pads would sit on the edge of its object (the rim
 of a can seen from above) slides along its approach until they reach that far past it, where the hand
-stays clear of the cloud (:func:`grasping.refine.seat_grasps`), before the checks.
+stays clear of the cloud (:func:`grasping.refine.seat_grasps`), before the checks. Last, a ``rescorer``
+(:class:`grasping.rescore.GraspRescorer`, a small network that reads the observed cloud around each grasp)
+replaces each score by its own probability times the score so far to the power ``score_weight``.
 """
 
 from __future__ import annotations
@@ -108,7 +110,8 @@ class ContactGraspNetGenerator:
                  region_edge: tuple[float, float] = (0.3, 0.6), refine_widths: bool = True,
                  cloud_check: bool = True, top_down_weight: float = 2.0,
                  reorient: float = float(np.radians(60.0)), keep_best: int = 20, seat_depth: float = 0.015,
-                 level: float = float(np.radians(30.0)), shadow_depth: float = 0.04, own_shadow_depth: float = 0.01):
+                 level: float = float(np.radians(30.0)), shadow_depth: float = 0.04, own_shadow_depth: float = 0.01,
+                 rescorer=None):
         if not 0.0 <= fallback_threshold <= score_threshold <= 1.0:
             raise ValueError("need 0 <= fallback_threshold <= score_threshold <= 1, got "
                              f"{fallback_threshold} and {score_threshold}")
@@ -153,6 +156,9 @@ class ContactGraspNetGenerator:
         self.level = float(level)
         self.shadow_depth = float(shadow_depth)
         self.own_shadow_depth = float(own_shadow_depth)
+        if rescorer is not None and not callable(getattr(rescorer, "rescore", None)):
+            raise ValueError(f"rescorer must be a grasping.rescore.GraspRescorer or None, got {type(rescorer).__name__}")
+        self.rescorer = rescorer
 
     @classmethod
     def from_checkpoint(cls, path: str | Path | None = None, device: str | torch.device = "cpu",
@@ -213,6 +219,8 @@ class ContactGraspNetGenerator:
             down = np.clip(-(grasps.X[:, :3, 2] @ up), 0.0, None)
             w = self.top_down_weight
             grasps = dataclasses.replace(grasps, scores=grasps.scores * (1 + w * down) / (1 + w))
+        if self.rescorer is not None:
+            grasps = self.rescorer.rescore(grasps, points, segs, up)
         return grasps.sorted_by_score()
 
     def run_network(self, points: np.ndarray, seed: int) -> tuple[GraspSet, np.ndarray]:

@@ -70,3 +70,13 @@ def test_bad_generator_names(plugin, tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["experiment", "x.yaml", "--generator", "not a name"])
     assert "argument --generator: expected contact_graspnet, antipodal or an import path" in capsys.readouterr().err
+
+
+def test_contact_graspnet_uses_the_shipped_rescorer_unless_told_not_to(tmp_path):
+    from grasping.rescore import GraspRescorer
+
+    on = make_grasp_generator(GraspGeneratorConfig()).func.__self__
+    off = make_grasp_generator(GraspGeneratorConfig(rescore=False)).func.__self__
+    assert isinstance(on.rescorer, GraspRescorer) and off.rescorer is None
+    with pytest.raises(FileNotFoundError, match="nowhere.pt"):
+        make_grasp_generator(GraspGeneratorConfig(rescorer=str(tmp_path / "nowhere.pt")))
