@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= out
 
-.PHONY: demo test bench install clean system-deps train-data train evaluate ship
+.PHONY: demo test bench install clean system-deps train-data train rescorer evaluate ship
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "Python >= 3.11 is required (found %s)" % sys.version.split()[0])'
@@ -49,10 +49,18 @@ train-data: $(STAMP)
 	$(GEN) annotate --split train --count 1200 --workers 2
 	$(GEN) annotate --split heldout --count 150 --workers 2
 	$(GEN) scenes --split heldout --objects 150 --count 40 --out .cache/grasping/datasets/heldout --workers 2
+	$(GEN) scenes --split heldout --objects 150 --count 40 --seed 1 --out .cache/grasping/datasets/heldout_val --workers 2
 	$(GEN) scenes --split train --objects 1200 --count 2000 --out .cache/grasping/datasets/train --workers 2
 
 train: $(STAMP)
 	$(BIN)/python -m grasping.train --config grasping/configs/cpu_small.yaml
+
+# The learned re-scorer (grasping.rescore) on the shipped network's grasps; needs train-data.
+RESCORE := $(BIN)/python -m grasping.rescore
+rescorer: $(STAMP)
+	$(RESCORE) data --data .cache/grasping/datasets/train --scenes 600 --passes 2 --out .cache/grasping/rescore/train --workers 2
+	$(RESCORE) data --data .cache/grasping/datasets/heldout_val --passes 8 --out .cache/grasping/rescore/val --workers 2
+	$(RESCORE) train --data .cache/grasping/rescore/train --val .cache/grasping/rescore/val --out .cache/grasping/rescore/rescorer.pt
 
 evaluate: $(STAMP)
 	$(BIN)/python -m grasping.evaluate --checkpoint .cache/grasping/runs/cpu_small/checkpoint_last.pt \
@@ -61,3 +69,4 @@ evaluate: $(STAMP)
 ship:
 	mkdir -p models/contact_graspnet
 	cp .cache/grasping/runs/cpu_small/checkpoint_last.pt models/contact_graspnet/contact_graspnet.pt
+	[ ! -f .cache/grasping/rescore/rescorer.pt ] || cp .cache/grasping/rescore/rescorer.pt models/contact_graspnet/rescorer.pt

@@ -359,9 +359,9 @@ def arguments() -> argparse.ArgumentParser:
                         "the seen points of other objects (0: the seen points alone); default %(default)s")
     p.add_argument("--own-shadow-depth", type=float, default=0.01,
                    help="the same behind the seen points of the grasp's own object; default %(default)s")
-    p.add_argument("--rescorer", default="",
-                   help="Contact-GraspNet's learned re-scorer checkpoint (grasping.rescore; default: the shipped one)")
-    p.add_argument("--no-rescore", action="store_true", help="Contact-GraspNet's scores without the re-scorer")
+    p.add_argument("--rescore", action="store_true",
+                   help="re-rank Contact-GraspNet's grasps with the learned re-scorer (grasping.rescore)")
+    p.add_argument("--rescorer", default="", help="with --rescore, its checkpoint (default: the shipped one)")
     p.add_argument("--cache", default=str(S.DEFAULT_CACHE), help="annotation cache (imported meshes live there)")
     p.add_argument("--threads", type=int, default=0)
     return p
@@ -392,7 +392,7 @@ def main(argv: list[str] | None = None) -> int:
     gens = load_generators(a.checkpoint, a.device, not a.no_baseline, a.forward_passes, not a.no_refine_widths,
                            not a.no_cloud_check, a.top_down_weight, a.reorient_deg, a.keep_best, a.seat_depth,
                            a.level_deg, a.shadow_depth, a.own_shadow_depth,
-                           None if a.no_rescore else a.rescorer)
+                           a.rescorer if a.rescore else None)
     if not gens:
         raise SystemExit("nothing to evaluate: give --checkpoint and/or keep the baseline")
     if a.opening_margin < 0:
@@ -412,7 +412,7 @@ def main(argv: list[str] | None = None) -> int:
                                                   "seat_depth": a.seat_depth, "level_deg": a.level_deg,
                                                   "shadow_depth": a.shadow_depth,
                                                   "own_shadow_depth": a.own_shadow_depth,
-                                                  "rescorer": None if a.no_rescore else (a.rescorer or "shipped"),
+                                                  "rescorer": (a.rescorer or "shipped") if a.rescore else None,
                                                   "open_wide_retry": not a.no_open_wide_retry,
                                                   "generators": summary}, indent=1))
     (out / "records.json").write_text(json.dumps(records))

@@ -11,7 +11,9 @@ of the generator's own grasps on training-split views, so it learns which clouds
 grasp that works, unseen geometry included.
 
 A grasp's new score is ``sigmoid(logit) * score ** score_weight``: the re-scorer's probability, tempered by
-the generator's score. Not in the paper.
+the generator's score. Not in the paper, and off by default (``ContactGraspNetGenerator(rescorer=...)``,
+``grasp_generator.rescore`` in a scenario, ``grasping.evaluate --rescore``): it ranks better on held-out
+procedural scenes and worse on the pick experiment's household objects (the model card).
 
     python -m grasping.rescore data --data .cache/grasping/datasets/train --scenes 600 --passes 2 \\
         --out .cache/grasping/rescore/train --workers 2

@@ -192,7 +192,9 @@ class GraspGeneratorConfig:
     seat_depth: float = 0.015
     # Contact-GraspNet: re-score the grasps with the learned re-scorer (grasping.rescore), a small network
     # that reads the observed cloud around each hand; rescorer: its checkpoint (empty: the shipped one).
-    rescore: bool = True
+    # Off by default: it ranks better on held-out procedural scenes and worse in the pick experiment
+    # (models/contact_graspnet/MODEL_CARD.md).
+    rescore: bool = False
     rescorer: str = ""
 
 

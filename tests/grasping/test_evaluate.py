@@ -129,3 +129,4 @@ def test_command_line_defaults_match_the_generator():
     assert np.radians(a.level_deg) == pytest.approx(own["level"])
     assert (a.shadow_depth, a.own_shadow_depth) == (own["shadow_depth"], own["own_shadow_depth"])
     assert not a.no_refine_widths and not a.no_cloud_check
+    assert own["rescorer"] is None and not a.rescore
