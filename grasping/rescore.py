@@ -58,6 +58,15 @@ class RescorerConfig:
     head_widths: tuple = (64, 64)
     score_weight: float = 0.5       # new score = sigmoid(logit) * score ** score_weight
 
+    def __post_init__(self) -> None:
+        if self.crop_points < 1:
+            raise ValueError(f"RescorerConfig.crop_points must be >= 1, got {self.crop_points}")
+        if not self.point_widths or min(self.point_widths) < 1 or (self.head_widths and min(self.head_widths) < 1):
+            raise ValueError("RescorerConfig.point_widths must be a non-empty list of widths >= 1 and head_widths "
+                             f"widths >= 1, got {list(self.point_widths)} and {list(self.head_widths)}")
+        if not self.score_weight >= 0:
+            raise ValueError(f"RescorerConfig.score_weight must be >= 0, got {self.score_weight}")
+
     def to_dict(self) -> dict:
         return {"crop_points": self.crop_points, "point_widths": list(self.point_widths),
                 "head_widths": list(self.head_widths), "score_weight": self.score_weight}

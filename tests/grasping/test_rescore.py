@@ -61,6 +61,9 @@ def test_checkpoints_round_trip_and_load_strictly(tmp_path):
         R.GraspRescorer.from_checkpoint(tmp_path / "foreign.pt")
     with pytest.raises(FileNotFoundError, match="missing.pt"):
         R.GraspRescorer.from_checkpoint(tmp_path / "missing.pt")
+    for bad in ({"crop_points": 0}, {"point_widths": ()}, {"head_widths": (0,)}, {"score_weight": -1.0}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            R.RescorerConfig(**bad)
 
 
 def _synthetic(n_groups, rng):
@@ -105,7 +108,7 @@ def test_the_generator_applies_the_rescorer_last(small_config, scene_cloud):
         rescorer.point[-1].weight.zero_()  # a crop happens to draw (the draws follow the grasps' order)
         rescorer.point[-1].bias.zero_()
     segs = scene_cloud.segments
-    kwargs = dict(cloud_check=False, seat_depth=0.0, reorient=0.0)
+    kwargs = {"cloud_check": False, "seat_depth": 0.0, "reorient": 0.0}
     plain = ContactGraspNetGenerator(net, **kwargs).predict(scene_cloud.points_C, segs, seed=3)
     new = ContactGraspNetGenerator(net, rescorer=rescorer, **kwargs).predict(scene_cloud.points_C, segs, seed=3)
     assert len(plain) == len(new) > 0 and np.all(np.diff(new.scores) <= 0)
