@@ -224,8 +224,9 @@ class IkResult:
 
 
 def solve_ik(scene: PlanningScene, X_WG, seeds, q_reference=None, position_tolerance: float = 1e-3,
-             orientation_tolerance: float = 0.01) -> IkResult:
-    """InverseKinematics of the gripper frame G to X_WG within joint limits; tries each seed in turn.
+             orientation_tolerance: float = 0.01, joint_margin: float = 0.0) -> IkResult:
+    """InverseKinematics of the gripper frame G to X_WG within joint limits (shrunk by `joint_margin` [rad]
+    on each side); tries each seed in turn.
 
     The cost is the squared joint distance to `q_reference` (default: the first seed), so the solution
     is the one nearest that configuration among those reachable from the seed."""
@@ -243,6 +244,8 @@ def solve_ik(scene: PlanningScene, X_WG, seeds, q_reference=None, position_toler
                                 orientation_tolerance)
     prog = ik.get_mutable_prog()
     prog.AddQuadraticErrorCost(np.eye(len(q_reference)), q_reference, q)
+    if joint_margin > 0:
+        prog.AddBoundingBoxConstraint(scene.q_lower + joint_margin, scene.q_upper - joint_margin, q)
     solver = SnoptSolver()
     options = SolverOptions()
     options.SetOption(SnoptSolver.id(), "Major iterations limit", 200)
@@ -487,8 +490,12 @@ def _ik_checks(c: GraspCandidate, scene: PlanningScene, cloud: SceneCloud, confi
         t0 = time.perf_counter()
         kw = {"position_tolerance": config.ik_position_tolerance,
               "orientation_tolerance": config.ik_orientation_tolerance}
-        r_grasp = solve_ik(scene, X, [q_current, q_nominal], q_reference=q_current, **kw)
+        r_grasp = solve_ik(scene, X, [q_current, q_nominal], q_reference=q_current,
+                           joint_margin=config.ik_joint_margin, **kw)
         n_ik += 1
+        if not r_grasp.success and config.ik_joint_margin > 0:  # reachable only near a joint limit
+            r_grasp = solve_ik(scene, X, [q_current, q_nominal], q_reference=q_current, **kw)
+            n_ik += 1
         reason = None
         if not r_grasp.success:
             reason = Reason.IK_FAILED_GRASP

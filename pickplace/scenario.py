@@ -218,6 +218,10 @@ class PlannerConfig:
     ik_position_tolerance: float = 0.001  # [m]
     ik_orientation_tolerance: float = 0.01  # [rad]
     max_approach_joint_step: float = 0.6  # [rad] largest joint change grasp <-> pre-grasp / lift IK
+    # [rad] the grasp IK first looks for a solution this far inside every joint limit (then at the limits):
+    # a wrist at its limit needs large joint steps to the pre-grasp and the lift (0.15 chosen on paired
+    # replays of the experiment's first attempts: 44 picks against 40 at 0; BENCHMARKS.md).
+    ik_joint_margin: float = 0.15
     # -- Free-space motions: KinematicTrajectoryOptimization (B-spline) with SNOPT.
     num_control_points: int = 10
     spline_order: int = 4
@@ -416,6 +420,8 @@ def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
         _fail(source, "robot.model", f"file not found: {_resolve_path(robot.model, scenario)}")
     if scenario.simulation_duration <= 0:
         _fail(source, "simulation_duration", f"expected > 0 s, got {scenario.simulation_duration}")
+    if not 0.0 <= scenario.planner.ik_joint_margin <= 0.5:
+        _fail(source, "planner.ik_joint_margin", f"expected 0 .. 0.5 rad, got {scenario.planner.ik_joint_margin}")
     if scenario.plant_config.time_step <= 0:
         _fail(source, "plant_config.time_step",
               f"expected a discrete plant (time_step > 0 s), got {scenario.plant_config.time_step}")

@@ -14,6 +14,7 @@ from pickplace.feasibility import (
     filter_grasps,
     lift_pose,
     pregrasp_pose,
+    solve_ik,
     twin_pose,
 )
 from pickplace.planning_scene import BoxObstacle, StaticBox, make_planning_scene
@@ -163,6 +164,20 @@ def test_twin_keeps_the_wrist_turn_small(scene):
         assert abs(c.q_grasp[6] - scene.q_nominal[6]) < np.pi / 2 + 0.3
     # yaw -pi, -3pi/4, 3pi/4 turn to the twin; +-pi/2 sit on the fence.
     assert 3 <= sum(c.twin for c in result.candidates) <= 5
+
+
+def test_ik_joint_margin_keeps_the_solution_off_the_limits(scene):
+    # A hand pose reached with joints 5 and 7 5 cm (rad) short of their upper limits: the IK nearest that
+    # configuration sits there; with a 0.2 rad margin it finds another arm configuration for the same pose.
+    q = scene.q_nominal.copy()
+    q[4], q[6] = scene.q_upper[4] - 0.05, scene.q_upper[6] - 0.05
+    X = scene.X_WG(q).GetAsMatrix4()
+    at = solve_ik(scene, X, [q], q_reference=q)
+    assert at.success and np.max(at.q - scene.q_upper) > -0.1
+    inside = solve_ik(scene, X, [q, scene.q_nominal], q_reference=q, joint_margin=0.2)
+    assert inside.success
+    assert np.all(inside.q >= scene.q_lower + 0.2 - 1e-6) and np.all(inside.q <= scene.q_upper - 0.2 + 1e-6)
+    assert np.max(np.abs(scene.X_WG(inside.q).translation() - X[:3, 3])) <= 1e-3 + 1e-6
 
 
 def test_arm_in_collision_with_a_known_box():

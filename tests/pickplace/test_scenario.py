@@ -125,6 +125,7 @@ def test_wrong_mesh_suffix(tmp_path):
     ("grasp_generator: {max_grasps: 0}\n", "grasp_generator.max_grasps: expected an integer >= 1"),
     ("grasp_generator: {region_edge: [0.6, 0.3]}\n", "grasp_generator.region_edge: expected [min, max]"),
     ("plant_config: {time_step: 0.0}\n", "plant_config.time_step: expected a discrete plant"),
+    ("planner: {ik_joint_margin: 0.8}\n", "planner.ik_joint_margin: expected 0 .. 0.5 rad, got 0.8"),
 ])
 def test_semantic_errors(tmp_path, text, key):
     with pytest.raises(ScenarioError) as err:
