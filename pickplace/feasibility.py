@@ -15,7 +15,9 @@ cheapest checks first:
    checked once more with the hand fully open (a predicted width that is too small puts a finger inside
    the object), and keeps that opening (`GraspCandidate.opening`) if it passes;
 4. only for survivors, in score order: Drake InverseKinematics to the grasp (seeded from the current
-   and the nominal configuration, cost: joint distance from the current one), then to the pre-grasp
+   and the nominal configuration, cost: joint distance from the current one; first `ik_joint_margin`
+   inside every joint limit, then at the limits: a wrist at its limit needs large joint steps to the
+   pre-grasp and the lift, which `max_approach_joint_step` rejects), then to the pre-grasp
    and lift poses seeded from the grasp solution, joint limits enforced (`ik_failed_grasp`,
    `ik_failed_pregrasp`, `ik_failed_lift`); then the arm at each solution against the static scene and
    itself with the SceneGraphCollisionChecker (`arm_in_collision`) and its link spheres against the
