@@ -164,23 +164,16 @@ class GraspRescorer(nn.Module):
     @classmethod
     def from_checkpoint(cls, path: str | Path | None = None) -> GraspRescorer:
         """Strict load of a file written by :meth:`save` (None: the shipped ``models/contact_graspnet/rescorer.pt``)."""
+        from grasping.contact_graspnet.checkpoint import read_checkpoint
+
         path = Path(path) if path else DEFAULT_RESCORER
-        if not path.is_file():
-            raise FileNotFoundError(f"grasp re-scorer checkpoint {path} does not exist")
-        try:
-            data = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as exc:
-            raise ValueError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from exc
-        if not isinstance(data, dict) or data.get("format") != FORMAT:
-            raise ValueError(f"{path}: not a grasp re-scorer checkpoint (missing 'format': '{FORMAT}')")
-        if data.get("version") != VERSION:
-            raise ValueError(f"{path}: re-scorer checkpoint version {data.get('version')!r}, this code reads {VERSION}")
+        data = read_checkpoint(path, fmt=FORMAT, version=VERSION, kind="grasp re-scorer")
         model = cls(RescorerConfig.from_dict(data["config"], str(path)))
         try:
             model.load_state_dict(data["state_dict"], strict=True)
         except RuntimeError as exc:
             raise ValueError(f"{path}: weights do not match its config: {exc}") from exc
-        model.metadata = data.get("metadata", {})
+        model.metadata = data["metadata"]
         return model.eval()
 
 
@@ -225,17 +218,12 @@ _GENERATORS: dict = {}
 def _cached_generator(checkpoint: str | None, passes: int):
     key = (checkpoint, passes)
     if key not in _GENERATORS:
+        from grasping.contact_graspnet.checkpoint import DEFAULT_CHECKPOINT
         from grasping.evaluate import load_generators
 
-        _GENERATORS[key] = load_generators(checkpoint or str(_default_network()), baseline=False,
+        _GENERATORS[key] = load_generators(checkpoint or str(DEFAULT_CHECKPOINT), baseline=False,
                                            forward_passes=passes)["contact_graspnet"]
     return _GENERATORS[key]
-
-
-def _default_network() -> Path:
-    from grasping.contact_graspnet.checkpoint import DEFAULT_CHECKPOINT
-
-    return DEFAULT_CHECKPOINT
 
 
 def make_data(data_dir: Path, out: Path, n_scenes: int | None = None, passes: int = 2, views: int = 1,

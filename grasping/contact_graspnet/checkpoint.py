@@ -36,19 +36,22 @@ def save_checkpoint(model: ContactGraspNet, path: str | Path, metadata: dict[str
     return path
 
 
-def read_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
-    """The validated top-level dict of a checkpoint file (weights not yet matched to a network)."""
+def read_checkpoint(path: str | Path, map_location: str | torch.device = "cpu", fmt: str = FORMAT,
+                    version: int = VERSION, kind: str = "Contact-GraspNet") -> dict[str, Any]:
+    """The validated top-level dict of a checkpoint file (weights not yet matched to a network). ``fmt``,
+    ``version`` and ``kind`` (its name in errors) let other networks of the project (``grasping.rescore``)
+    share the layout."""
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"Contact-GraspNet checkpoint {path} does not exist")
+        raise FileNotFoundError(f"{kind} checkpoint {path} does not exist")
     try:
         data = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as exc:  # torch raises many types for truncated / foreign files
         raise CheckpointError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from exc
-    if not isinstance(data, dict) or data.get("format") != FORMAT:
-        raise CheckpointError(f"{path}: not a Contact-GraspNet checkpoint (missing 'format': '{FORMAT}')")
-    if data.get("version") != VERSION:
-        raise CheckpointError(f"{path}: checkpoint version {data.get('version')!r}, this code reads {VERSION}")
+    if not isinstance(data, dict) or data.get("format") != fmt:
+        raise CheckpointError(f"{path}: not a {kind} checkpoint (missing 'format': '{fmt}')")
+    if data.get("version") != version:
+        raise CheckpointError(f"{path}: checkpoint version {data.get('version')!r}, this code reads {version}")
     for key in ("config", "state_dict", "metadata"):
         if not isinstance(data.get(key), dict):
             raise CheckpointError(f"{path}: key '{key}' is missing or not a dict")
