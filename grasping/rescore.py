@@ -179,7 +179,7 @@ class GraspRescorer(nn.Module):
 
 # ---------------------------------------------------------------- training data and training
 
-def _data_task(task: tuple) -> dict | None:
+def _data_task(task: tuple) -> dict:
     """One scene file -> the generator's grasps on its first ``views`` views, their crops and labels."""
     path, checkpoint, passes, views, crop_points, cache = task
     from grasping.cloud import up_in_camera
@@ -207,8 +207,9 @@ def _data_task(task: tuple) -> dict | None:
         parts.append({"pts": crops, "scal": scalars, "y": labels["positive"], "seg": g.segment_ids,
                       "view": np.full(len(g), v), "n_gt": n_gt[g.segment_ids],
                       "scene": np.full(len(g), scene_index)})
-    if not parts:
-        return None
+    if not parts:  # no grasp on any view: an empty file, so that a resumed run does not redo the scene
+        return {"pts": np.zeros((0, crop_points, 4), np.float32), "scal": np.zeros((0, N_SCALARS), np.float32),
+                "y": np.zeros(0, bool), **{k: np.zeros(0, np.int64) for k in ("seg", "view", "n_gt", "scene")}}
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
@@ -247,11 +248,10 @@ def make_data(data_dir: Path, out: Path, n_scenes: int | None = None, passes: in
     written = 0
     bar = tqdm(total=len(tasks), desc="re-scorer data", file=sys.stderr, disable=not progress)
     for i, result in map_tasks(_data_task, tasks, executor=executor, workers=workers):
-        if result is not None:
-            tmp = out / f"{todo[i].stem}.tmp.npz"
-            np.savez(tmp, **result)
-            tmp.rename(out / todo[i].name)
-            written += len(result["y"])
+        tmp = out / f"{todo[i].stem}.tmp.npz"
+        np.savez(tmp, **result)
+        tmp.rename(out / todo[i].name)
+        written += len(result["y"])
         bar.update()
     bar.close()
     return written

@@ -132,3 +132,19 @@ def test_data_command_writes_labelled_crops_and_resumes(tmp_path, small_config):
     assert d["y"].dtype == bool and set(np.unique(d["scene"])) == {0}
     assert R.make_data(ds, tmp_path / "rs", passes=1, checkpoint=str(ck), executor="serial",
                        cache=tmp_path / "cache", progress=False) == 0  # already written: resumed, nothing redone
+    # a view without any grasp (no finite point) still gets its file, so that a resumed run skips it
+    blind = tmp_path / "blind"
+    blind.mkdir()
+    for f in ds.glob("scene_*.npz"):
+        arrays = dict(np.load(f))
+        arrays["points"] = np.full_like(arrays["points"], np.nan)
+        np.savez(blind / f.name, **arrays)
+    assert R.make_data(blind, tmp_path / "rs_blind", passes=1, checkpoint=str(ck), executor="serial",
+                       cache=tmp_path / "cache", progress=False) == 0
+    empty = R.load_data(tmp_path / "rs_blind")
+    assert len(empty["y"]) == 0 and empty["scal"].shape == (0, R.N_SCALARS)
+    (written,) = (tmp_path / "rs_blind").iterdir()
+    stamp = written.stat().st_mtime_ns
+    R.make_data(blind, tmp_path / "rs_blind", passes=1, checkpoint=str(ck), executor="serial",
+                cache=tmp_path / "cache", progress=False)
+    assert written.stat().st_mtime_ns == stamp  # skipped, not redone
