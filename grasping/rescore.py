@@ -199,17 +199,12 @@ def _data_task(task: tuple) -> dict:
         X_WC = data["X_WC"][v]
         up = up_in_camera(X_WC[:3, :3])
         g = gen.predict(points, segments=segments, seed=scene_index * 10 + v, up_C=up)
-        g = g.select(g.segment_ids >= 0)
-        if len(g) == 0:
-            continue
+        g = g.select(g.segment_ids >= 0)  # may be empty: the scene still gets its (empty) file
         labels = scene_labels(geo, np.einsum("ij,njk->nik", X_WC, g.X), g.widths)
         crops, scalars = grasp_features(points, segments, g, up, crop_points)
         parts.append({"pts": crops, "scal": scalars, "y": labels["positive"], "seg": g.segment_ids,
                       "view": np.full(len(g), v), "n_gt": n_gt[g.segment_ids],
                       "scene": np.full(len(g), scene_index)})
-    if not parts:  # no grasp on any view: an empty file, so that a resumed run does not redo the scene
-        return {"pts": np.zeros((0, crop_points, 4), np.float32), "scal": np.zeros((0, N_SCALARS), np.float32),
-                "y": np.zeros(0, bool), **{k: np.zeros(0, np.int64) for k in ("seg", "view", "n_gt", "scene")}}
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
@@ -237,6 +232,8 @@ def make_data(data_dir: Path, out: Path, n_scenes: int | None = None, passes: in
     from grasping.data import scenes as S
     from grasping.parallel import map_tasks
 
+    if views < 1:
+        raise ValueError(f"views must be >= 1, got {views}")
     files = sorted(f for f in Path(data_dir).glob("scene_*.npz") if ".tmp" not in f.name)[:n_scenes]
     if not files:
         raise FileNotFoundError(f"no scene_*.npz files in {data_dir}")
