@@ -15,12 +15,13 @@ grasps per segment. Each predicted grasp gets
   object alone in the hand; success = hand clear of the scene as above AND still held after the pulls).
 
 Outputs in ``--out``: ``summary.json`` (per generator: top-1 / top-10 precision per object by analytic
-label, top-1 physics success, coverage, the success-vs-coverage curve; and, under ``graspable``, the same
-precisions over the visible objects that have at least one ground-truth grasp clear of their scene: an
+label, top-1 physics success, each top-1 rate's Wilson 95 % interval under ``ci95``, coverage, the
+success-vs-coverage curve; and, under ``graspable``, the same precisions over the visible objects that have at least one ground-truth grasp clear of their scene: an
 object too large for the hand, or boxed in by its neighbours, fails every generator's top-1 alike),
 ``records.json`` (per object: ``n_gt``, its ground-truth grasps clear of the scene), ``success_coverage.png``
 (the paper's plot: success rate vs coverage while lowering the score threshold; coverage = fraction of
 ground-truth grasps whose base lies within 2 cm of a predicted grasp's base), ``precision.png``.
+``python -m grasping.compare RUN_A RUN_B`` compares two such runs object by object (``grasping.compare``).
 """
 
 from __future__ import annotations
@@ -264,6 +265,7 @@ def summarize(records: dict) -> dict:
         graspable_phys = [o["top1_physics"] for o in graspable if o["top1_physics"] is not None]
         out[name] = {
             "n_objects": len(objs), "n_grasps": len(grasps),
+            "ci95": _intervals(objs),
             "top1_analytic": float(np.mean([o["top1_analytic"] for o in objs])) if objs else float("nan"),
             "top10_analytic": float(np.mean([o["top10_analytic"] for o in objs])) if objs else float("nan"),
             "top1_physics": float(np.mean(phys)) if phys else None,
@@ -273,12 +275,26 @@ def summarize(records: dict) -> dict:
                 "top1_analytic": float(np.mean([o["top1_analytic"] for o in graspable])) if graspable else None,
                 "top10_analytic": float(np.mean([o["top10_analytic"] for o in graspable])) if graspable else None,
                 "top1_physics": float(np.mean(graspable_phys)) if graspable_phys else None,
+                "ci95": _intervals(graspable),
             },
             "success_all": float(positive.mean()) if len(positive) else float("nan"),
             "coverage_all": curve[-1]["coverage"] if curve else 0.0,
             "seconds_per_view": float(np.mean([c["seconds"] for c in rec["coverage"]])) if rec["coverage"] else None,
             "curve": curve,
         }
+    return out
+
+
+def _intervals(objs: list[dict]) -> dict:
+    """Wilson 95 % intervals [low, high] of the top-1 rates over these objects (``grasping.compare`` tests a
+    difference between two runs on the same objects)."""
+    from grasping.compare import wilson
+
+    out = {}
+    for m in ("top1_analytic", "top1_physics"):
+        x = [o[m] for o in objs if o[m] is not None]
+        if x:
+            out[m] = list(wilson(int(sum(x)), len(x)))
     return out
 
 
@@ -419,11 +435,20 @@ def main(argv: list[str] | None = None) -> int:
     plot(summary, out)
     for name, s in summary.items():
         g = s["graspable"]
-        print(f"{name}: top-1 analytic {s['top1_analytic']:.3f}, top-10 {s['top10_analytic']:.3f}, "
-              f"top-1 physics {s['top1_physics']}, coverage {s['coverage_all']:.3f} ({s['n_objects']} objects); "
-              f"graspable objects: top-1 analytic {g['top1_analytic']}, top-1 physics {g['top1_physics']} "
-              f"({g['n_objects']} objects)")
+        print(f"{name}: top-1 analytic {_rate(s, 'top1_analytic')}, top-10 {s['top10_analytic']:.3f}, "
+              f"top-1 physics {_rate(s, 'top1_physics')}, coverage {s['coverage_all']:.3f} "
+              f"({s['n_objects']} objects); graspable objects: top-1 analytic {_rate(g, 'top1_analytic')}, "
+              f"top-1 physics {_rate(g, 'top1_physics')} ({g['n_objects']} objects)")
+    print("intervals: Wilson 95 %; `python -m grasping.compare RUN_A RUN_B` tests a difference between two runs")
     return 0
+
+
+def _rate(s: dict, measure: str) -> str:
+    """'0.698 [0.652, 0.741]', or 'None' for a rate not measured."""
+    if s[measure] is None or measure not in s["ci95"]:
+        return str(s[measure])
+    lo, hi = s["ci95"][measure]
+    return f"{s[measure]:.3f} [{lo:.3f}, {hi:.3f}]"
 
 
 if __name__ == "__main__":

@@ -79,6 +79,20 @@ def test_evaluate_cli_writes_summary_and_plots(heldout, tmp_path):
     for o in objects:
         assert o["n_gt"] == int((scene.grasp_object == scene.object_ids.index(o["object"])).sum())
     assert gens["contact_graspnet"]["graspable"]["n_objects"] == sum(o["n_gt"] > 0 for o in objects)
+    for s in gens.values():  # each top-1 rate within its Wilson interval
+        lo, hi = s["ci95"]["top1_analytic"]
+        assert 0.0 <= lo <= s["top1_analytic"] <= hi <= 1.0 and hi > lo
+        assert "top1_physics" not in s["ci95"]  # --no-physics: nothing measured, no interval
+    # the two generators of this run, paired object by object
+    from grasping import compare
+
+    assert compare.main([str(out), "--against", "antipodal", "--json", str(tmp_path / "cmp.json")]) == 0
+    cmp = json.loads((tmp_path / "cmp.json").read_text())
+    row = cmp["all"]["top1_analytic"]
+    assert row["n"] == gens["contact_graspnet"]["n_objects"]
+    assert row["a"] == pytest.approx(gens["contact_graspnet"]["top1_analytic"])
+    assert row["b"] == pytest.approx(gens["antipodal"]["top1_analytic"])
+    assert "top1_physics" not in cmp["all"]
 
 
 def test_refuses_training_data(tmp_path):
