@@ -6,7 +6,7 @@
 The arguments are output folders of ``python -m grasping.evaluate`` (or their ``records.json``). Two runs
 of one generator (A = the first folder, B = the second), or two generators of one run (``--against``),
 are compared on the same visible objects, matched by (scene, view, object id); a run that does not cover
-the same objects is an error. Per measure:
+the same objects, or whose objects have other ground-truth counts (another dataset), is an error. Per measure:
 
 - top-1 analytic and top-1 physics (per object, success or not): each side's rate with its Wilson 95 %
   interval, the objects B gains and loses against A, and the exact two-sided McNemar p-value (a binomial
@@ -108,6 +108,13 @@ def compare(objects_a: dict[tuple, dict], objects_b: dict[tuple, dict], names: t
                          f"only in {names[1]}: {only_b[:3]}{' ...' if len(only_b) > 3 else ''}): compare runs "
                          f"on the same dataset, scenes and views")
     keys = sorted(objects_a)
+    differ = [k for k in keys if "n_gt" in objects_a[k] and "n_gt" in objects_b[k]
+              and objects_a[k]["n_gt"] != objects_b[k]["n_gt"]]
+    if differ:
+        raise ValueError(f"{names[0]} and {names[1]} name the same objects but not the same scenes: {len(differ)} "
+                         f"objects have other ground-truth grasp counts (n_gt), e.g. {differ[0]}: "
+                         f"{objects_a[differ[0]]['n_gt']} and {objects_b[differ[0]]['n_gt']}; compare runs on one "
+                         f"dataset")
     groups = {"all": keys}
     if all("n_gt" in objects_a[k] and "n_gt" in objects_b[k] for k in keys):
         groups["graspable"] = [k for k in keys if objects_a[k]["n_gt"] > 0]

@@ -4,7 +4,7 @@ Candidates (antipodal sampling by ray casting): surface points p with outward no
 seeded); a closing direction b drawn inside the friction cone around -n; the ray p -> b leaves the solid
 at q; the width |q - p| must fit the hand. The pad-centre line passes through the midpoint m; the approach
 a turns about b (``n_approach`` angles, random offset). Pose: R_OG = [b x a, b, a], t = m - d a (the frame
-of :mod:`grasping.gripper`), finger opening ``opening_for_width(|q - p|)``.
+of :mod:`grasping.gripper`).
 
 Label of any pose (also used to score predicted grasps), as in the facts file:
 - contacts: rays from the two finger-pad centres (inner pad faces at y = +-opening/2, z = d) towards each
@@ -14,6 +14,10 @@ Label of any pose (also used to score predicted grasps), as in the facts file:
   about 0.8-0.9, which leaves margin for pose error and the pads' finite size);
 - collision: no object surface sample (and no part interior) inside the simulator's hand collision boxes
   :func:`grasping.gripper.hand_boxes` at that opening.
+
+A candidate is labelled at the opening an executor commands, its width + ``LABEL_MARGIN`` (10 mm, as
+``pickplace``'s planner and :mod:`grasping.evaluate`), and, where it is not positive there, again fully open
+(the planner's retry; the release's open-gripper criterion). ``openings`` holds the opening its label is for.
 
 Annotations are cached as ``<cache>/annotations/<object-id>.npz`` (all candidates with their flags).
 """
@@ -31,11 +35,15 @@ from grasping.data.objects import ProceduralObject, mesh_digest
 
 FRICTION = 0.5
 """Friction coefficient of the analytic cone test."""
-SAMPLING_CONE = 0.2
-"""Half-angle (rad) of the cone about the inward normal that candidate closing directions are drawn from:
-narrower than the friction cone because a pad tilted by more than ~15 deg against a flat face already
-overlaps it at the commanded opening (width + 5 mm)."""
-ANNOTATION_VERSION = 2
+SAMPLING_CONE = 0.35
+"""Half-angle (rad, 20 deg) of the cone about the inward normal that candidate closing directions are drawn
+from: narrower than the friction cone (26.6 deg) because a pad tilted much further against a flat face
+overlaps it even 5 mm away, wide enough for a closing line square to the axis of a cone or tapered cup of
+up to about 23 deg half-angle (0.2 rad left such objects without any positive)."""
+LABEL_MARGIN = 0.01
+"""A candidate is labelled at its width + this (m), capped at the hand's maximum, then fully open."""
+ANNOTATION_VERSION = 3
+"""3: labels at width + LABEL_MARGIN or fully open (2: at width + gripper.EXTRA_OPENING, 5 mm, only)."""
 DEFAULT_CACHE = Path(__file__).resolve().parents[2] / ".cache" / "grasping"
 
 
@@ -271,7 +279,7 @@ def label_poses(query: MeshQuery, X: np.ndarray, openings: np.ndarray, mu: float
 
 def sample_candidates(query: MeshQuery, rng: np.random.Generator, n_samples: int = 1000, n_approach: int = 8,
                       cone: float = SAMPLING_CONE, mesh=None) -> tuple[np.ndarray, np.ndarray]:
-    """Antipodal candidate poses (N, 4, 4) and their openings (N,), see the module docstring."""
+    """Antipodal candidate poses (N, 4, 4) and their chord widths |q - p| (N,), see the module docstring."""
     import trimesh
 
     pts, faces = trimesh.sample.sample_surface(mesh, n_samples, seed=int(rng.integers(1 << 31)))
@@ -293,8 +301,8 @@ def sample_candidates(query: MeshQuery, rng: np.random.Generator, n_samples: int
     X[..., :3, 2] = a
     X[..., :3, 3] = m[:, None] - gripper.BASELINE_DEPTH * a
     X[..., 3, 3] = 1.0
-    openings = np.broadcast_to(gripper.opening_for_width(w)[:, None], a.shape[:2])
-    return X.reshape(-1, 4, 4), openings.reshape(-1).copy()
+    widths = np.broadcast_to(w[:, None], a.shape[:2])
+    return X.reshape(-1, 4, 4), widths.reshape(-1).copy()
 
 
 def annotate_object(obj: ProceduralObject, n_samples: int = 1000, n_approach: int = 8, mu: float = FRICTION,
@@ -302,8 +310,16 @@ def annotate_object(obj: ProceduralObject, n_samples: int = 1000, n_approach: in
     """All candidates of ``obj`` with their analytic labels."""
     rng = np.random.default_rng([obj.seed, seed, 7])
     query = MeshQuery.from_object(obj, seed=int(rng.integers(1 << 31)))
-    X, openings = sample_candidates(query, rng, n_samples, n_approach, mesh=obj.mesh)
+    X, chords = sample_candidates(query, rng, n_samples, n_approach, mesh=obj.mesh)
+    openings = np.minimum(chords + LABEL_MARGIN, gripper.MAX_OPENING)
     lab = label_poses(query, X, openings, mu)
+    retry = np.flatnonzero(~lab["positive"] & (openings < gripper.MAX_OPENING))
+    if len(retry):
+        wide = label_poses(query, X[retry], np.full(len(retry), gripper.MAX_OPENING), mu)
+        better = wide["positive"]
+        for key, value in wide.items():
+            lab[key][retry[better]] = value[better]
+        openings[retry[better]] = gripper.MAX_OPENING
     return Annotation(obj.object_id, mesh_digest(obj.mesh), X.astype(np.float32),
                       np.nan_to_num(lab["widths"]).astype(np.float32),
                       openings.astype(np.float32), lab["contacts"].astype(np.float32), lab["contacts_ok"],
@@ -326,21 +342,25 @@ def annotation_path(object_id: str, cache: str | Path = DEFAULT_CACHE) -> Path:
     return Path(cache) / "annotations" / f"{object_id}.npz"
 
 
-def annotate_cached(object_id: str, cache: str | Path = DEFAULT_CACHE, **kwargs) -> Path:
-    """Annotate ``object_id`` unless its cache file exists; returns the file (worker entry point)."""
+def is_current(object_id: str, cache: str | Path = DEFAULT_CACHE) -> bool:
+    """Whether the cached annotation of ``object_id`` exists, has this ANNOTATION_VERSION and its mesh."""
     path = annotation_path(object_id, cache)
-    obj = None
-    if path.is_file():
-        obj = cached_object(object_id, cache)
-        try:
-            with np.load(path) as data:
-                current = (int(data["version"]) == ANNOTATION_VERSION
-                           and str(data["mesh_digest"]) == mesh_digest(obj.mesh))
-        except (KeyError, ValueError, OSError):
-            current = False
-        if current:
-            return path
-    annotate_object(obj or cached_object(object_id, cache), **kwargs).save(path)
+    if not path.is_file():
+        return False
+    try:
+        with np.load(path) as data:
+            return (int(data["version"]) == ANNOTATION_VERSION
+                    and str(data["mesh_digest"]) == mesh_digest(cached_object(object_id, cache).mesh))
+    except (KeyError, ValueError, OSError):
+        return False
+
+
+def annotate_cached(object_id: str, cache: str | Path = DEFAULT_CACHE, **kwargs) -> Path:
+    """Annotate ``object_id`` unless its cache file is current (:func:`is_current`); returns the file (worker
+    entry point)."""
+    path = annotation_path(object_id, cache)
+    if not is_current(object_id, cache):
+        annotate_object(cached_object(object_id, cache), **kwargs).save(path)
     return path
 
 

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from grasping.data.annotate import DEFAULT_CACHE, annotate_cached, annotation_path, mesh_dir
+from grasping.data.annotate import DEFAULT_CACHE, annotate_cached, is_current, mesh_dir
 from grasping.data.objects import import_mesh, imported_mesh_ids, mesh_name, object_id
 from grasping.parallel import add_executor_arguments, map_tasks
 
@@ -79,7 +79,7 @@ def cmd_annotate(a) -> int:
         if not imported:
             raise SystemExit(f"annotate --meshes: no meshes imported into {mesh_dir(a.cache)}; run import-meshes")
         ids += imported
-    todo = [oid for oid in ids if not annotation_path(oid, a.cache).is_file()]
+    todo = [oid for oid in ids if not is_current(oid, a.cache)]  # missing, older version or another mesh
     log = Path(a.cache) / "annotations" / "progress.jsonl"
     log.parent.mkdir(parents=True, exist_ok=True)
     print(f"{len(ids) - len(todo)} of {len(ids)} objects already annotated; {len(todo)} to go", file=sys.stderr)

@@ -74,6 +74,10 @@ def test_compare_needs_the_same_objects(tmp_path):
     rb = _run(tmp_path / "b", [1, 0])
     with pytest.raises(ValueError, match=r"do not cover the same objects \(3 and 2; only in A: \[\(2, 0, 'obj-2'\)\]"):
         C.compare(C.load_objects(ra, "contact_graspnet"), C.load_objects(rb, "contact_graspnet"))
+    other = _run(tmp_path / "c", [1, 0, 1], n_gt=[4, 0, 9])
+    again = _run(tmp_path / "d", [1, 0, 1], n_gt=[4, 2, 9])
+    with pytest.raises(ValueError, match=r"not the same scenes: 1 objects .* \(1, 0, 'obj-1'\): 0 and 2"):
+        C.compare(C.load_objects(other, "contact_graspnet"), C.load_objects(again, "contact_graspnet"))
     with pytest.raises(KeyError, match=r"no generator 'antipodal'; it has \['contact_graspnet'\]"):
         C.load_objects(ra, "antipodal")
     with pytest.raises(FileNotFoundError, match="no such evaluation records"):

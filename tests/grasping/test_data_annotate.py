@@ -29,7 +29,8 @@ def _top_down(centre, angle=0.0, width=0.04):
 def test_hand_collision_matches_the_gripper_boxes():
     obj = make_object("train", 3)
     q = A.MeshQuery.from_object(obj)
-    X, op = A.sample_candidates(q, np.random.default_rng(0), 150, 4, mesh=obj.mesh)
+    X, w = A.sample_candidates(q, np.random.default_rng(0), 150, 4, mesh=obj.mesh)
+    op = gripper.opening_for_width(w)
     fast = A.hand_collision(q.surface_points, X, op)
     slow = [gripper.points_in_hand((q.surface_points - x[:3, 3]) @ x[:3, :3], o).any() for x, o in zip(X, op)]
     assert np.array_equal(fast, slow) and 0 < fast.sum() < len(fast)
@@ -74,7 +75,8 @@ def test_box_positives_are_antipodal_and_collision_free(box_annotation):
             closing = -y if k == 0 else y
             assert -normal @ closing >= np.cos(np.arctan(A.FRICTION)) - 1e-6, "inside the friction cone"
         assert abs(np.linalg.norm(c[0] - c[1]) - ann.widths[i]) < 1e-5
-        assert abs(ann.openings[i] - gripper.opening_for_width(ann.widths[i])) < 1e-6
+        assert (abs(ann.openings[i] - min(ann.widths[i] + A.LABEL_MARGIN, gripper.MAX_OPENING)) < 1e-6
+                or ann.openings[i] == gripper.MAX_OPENING)
         local = (dense - X[:3, 3]) @ X[:3, :3]
         assert not gripper.points_in_hand(local, float(ann.openings[i]), margin=-0.001).any()
 
@@ -87,3 +89,36 @@ def test_positive_rate_and_cache_round_trip(tmp_path):
     mtime = path.stat().st_mtime_ns
     assert A.annotate_cached(oid, tmp_path) == path and path.stat().st_mtime_ns == mtime  # cached
     assert np.array_equal(ann.positive, ann.contacts_ok & ann.friction_ok & ann.collision_free)
+
+
+def _cone(height):
+    cone = trimesh.creation.cone(radius=0.0325, height=height, sections=64)
+    return ProceduralObject("test-cone", "cone", 7, [cone])
+
+
+def test_labels_at_the_executors_opening_then_fully_open():
+    """A cone 6.5 cm across (flanks 23 deg off vertical), closed horizontally: 5 mm of opening puts the lower
+    pad edge into the widening flank; the executor's 10 mm clears it. The annotation labels at that opening
+    (or fully open), with closing lines drawn wide enough of the normal to be square to the axis of a cone
+    whose flanks lean 18 deg."""
+    q = A.MeshQuery.from_object(_cone(0.077))
+    a = np.array([1.0, 0.0, 0.0])  # approach along +x, closing along y, pads at z = 1.5 cm
+    y = np.array([0.0, 1.0, 0.0])
+    X = np.eye(4)
+    X[:3, :3] = np.column_stack([np.cross(y, a), y, a])
+    X[:3, 3] = np.array([0.0, 0.0, 0.015]) - gripper.BASELINE_DEPTH * a
+    chord = 2 * 0.0325 * (1 - 0.015 / 0.077)
+    tight = A.label_poses(q, X[None], np.array([chord + gripper.EXTRA_OPENING]))
+    assert tight["friction_ok"][0] and not tight["collision_free"][0]
+    roomy = A.label_poses(q, X[None], np.array([chord + A.LABEL_MARGIN]))
+    assert roomy["positive"][0] and abs(roomy["widths"][0] - chord) < 2e-3
+    obj = _cone(0.1)
+    ann = A.annotate_object(obj, n_samples=300, n_approach=8)
+    assert ann.positive.sum() >= 20
+    pos = ann.positives()
+    at_margin = np.isclose(pos.openings, np.minimum(pos.widths + A.LABEL_MARGIN, gripper.MAX_OPENING), atol=2e-3)
+    assert np.all(at_margin | (pos.openings == gripper.MAX_OPENING)) and at_margin.any()
+    # the positives are positive again at the opening each was labelled for (other surface samples, float32
+    # poses: a few marginal contacts flip)
+    again = A.label_poses(A.MeshQuery.from_object(obj), pos.X.astype(np.float64), pos.openings.astype(np.float64))
+    assert again["positive"].mean() > 0.95
