@@ -52,8 +52,6 @@ COVERAGE_RADIUS = 0.02
 MIN_SEGMENT_POINTS = 50
 MIN_CURVE_GRASPS = 20
 """A point of the success-vs-coverage curve needs at least this many grasps above its threshold."""
-OPENING_MARGIN = 0.01
-"""Default commanded opening = contact width + this (m), capped at gripper.MAX_OPENING."""
 
 
 class SceneGeometry:
@@ -79,12 +77,12 @@ class SceneGeometry:
 
 
 def scene_labels(geo: SceneGeometry, X_WG: np.ndarray, widths: np.ndarray, mu: float = FRICTION,
-                 margin: float = OPENING_MARGIN, open_wide_retry: bool = True) -> dict:
+                 margin: float = gripper.COMMAND_MARGIN, open_wide_retry: bool = True) -> dict:
     """Analytic labels of hand poses X_WG (N, 4, 4) with contact widths (N,) in a scene (see the module
     docstring): {"positive", "collision_free", "friction_ok", "object" (index of the object both contacts lie
     on, -1), "opening" (the opening the label holds for, m)}.
 
-    The hand is checked at width + ``margin`` (``gripper.EXTRA_OPENING``: the annotation's opening) and,
+    The hand is checked at width + ``margin`` (default ``gripper.COMMAND_MARGIN``, as the annotation and the planner) and,
     with ``open_wide_retry``, the grasps that fail there are checked again fully open."""
     X_WG = np.asarray(X_WG, dtype=np.float64).reshape(-1, 4, 4)
     n = len(X_WG)
@@ -162,7 +160,8 @@ def load_generators(checkpoint: str | None, device: str = "cpu", baseline: bool 
 
 
 def evaluate(generators: dict, data_dir: Path, n_scenes: int | None = None, views_per_scene: int = 1,
-             physics: bool = True, seed: int = 0, progress: bool = True, opening_margin: float = OPENING_MARGIN,
+             physics: bool = True, seed: int = 0, progress: bool = True,
+             opening_margin: float = gripper.COMMAND_MARGIN,
              open_wide_retry: bool = True, cache: str | Path = S.DEFAULT_CACHE) -> dict:
     """Run every generator on the scenes; returns per-generator raw records."""
     from tqdm import tqdm
@@ -345,7 +344,7 @@ def arguments() -> argparse.ArgumentParser:
     p.add_argument("--views", type=int, default=1, help="views per scene")
     p.add_argument("--no-physics", action="store_true")
     p.add_argument("--no-baseline", action="store_true")
-    p.add_argument("--opening-margin", type=float, default=OPENING_MARGIN,
+    p.add_argument("--opening-margin", type=float, default=gripper.COMMAND_MARGIN,
                    help="commanded opening = contact width + this (m); default %(default)s")
     p.add_argument("--no-open-wide-retry", action="store_true",
                    help="do not check a grasp whose hand collides at that opening again fully open")

@@ -16,8 +16,13 @@ import numpy as np
 
 MAX_OPENING = 0.08
 """Largest distance between the finger pads."""
+COMMAND_MARGIN = 0.01
+"""Opening an executor commands beyond a grasp's contact width (m, capped at MAX_OPENING): the opening at
+which pickplace's planner checks the hand, the annotation labels a candidate and grasping.evaluate and
+grasping.verify check a prediction. It covers the width bins' quantisation (a bin stands for widths up to
+4 mm either side)."""
 EXTRA_OPENING = 0.005
-"""Added to a predicted contact width when commanding the hand (capped at MAX_OPENING)."""
+"""Smallest clearance left beside a reported contact width: see MAX_GRASP_WIDTH and opening_for_width."""
 MAX_GRASP_WIDTH = MAX_OPENING - EXTRA_OPENING
 """Largest contact width a generator reports, so that width + EXTRA_OPENING fits the hand."""
 BASELINE_DEPTH = 0.1034
@@ -44,7 +49,8 @@ SYMMETRIC_CONTROL_POINTS_G = CONTROL_POINTS_G[[0, 2, 1, 4, 3]]
 
 
 def opening_for_width(width: np.ndarray | float) -> np.ndarray:
-    """Finger opening to command for a contact width: width + EXTRA_OPENING, within [0, MAX_OPENING]."""
+    """The tightest opening for a contact width: width + EXTRA_OPENING, within [0, MAX_OPENING] (executors
+    command width + COMMAND_MARGIN)."""
     return np.clip(np.asarray(width, dtype=np.float64) + EXTRA_OPENING, 0.0, MAX_OPENING)
 
 

@@ -63,9 +63,9 @@ SHADOW_STEP = 0.005
 """[m] spacing along the camera ray of the points that stand for the space hidden behind an observed one."""
 
 
-def check_grasps(grasps: GraspSet, points: np.ndarray, opening_margin: float = 0.01, margin: float = 0.003,
-                 mu: float = FRICTION, k: int = 16, segments: np.ndarray | None = None, shadow_depth: float = 0.0,
-                 own_shadow_depth: float = 0.0) -> CloudChecks:
+def check_grasps(grasps: GraspSet, points: np.ndarray, opening_margin: float = gripper.COMMAND_MARGIN,
+                 margin: float = 0.003, mu: float = FRICTION, k: int = 16, segments: np.ndarray | None = None,
+                 shadow_depth: float = 0.0, own_shadow_depth: float = 0.0) -> CloudChecks:
     """Run both checks (module docstring) for ``grasps`` on the finite cloud ``points`` (M, 3), metres.
 
     ``segments`` (M,): integer ids, -1 = none (no shadow); the grasps' ``segment_ids`` say which is their own.

@@ -31,6 +31,7 @@ from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.sensors import CameraConfig
 from pydrake.visualization import VisualizationConfig
 
+from grasping.gripper import COMMAND_MARGIN
 from pickplace.objects import check_object_model
 
 PANDA_URDF = "package://drake_models/franka_description/urdf/panda_arm_hand.urdf"
@@ -208,7 +209,7 @@ class PlannerConfig:
     # -- Grasp filter.
     hand_margin: float = 0.004  # [m] hand boxes grown by this for the point-cloud check
     target_margin: float = 0.0  # [m] the same for points of the grasped segment (when labels are known)
-    width_margin: float = 0.01  # [m] the open hand is checked at grasp width + this (capped at 0.08)
+    width_margin: float = COMMAND_MARGIN  # [m] (0.01) the open hand is checked at grasp width + this (capped at 0.08)
     open_wide_retry: bool = True  # a grasp whose open hand hits the cloud is checked again fully open
     static_margin: float = 0.002  # [m] hand boxes grown by this against table, bin and known boxes
     max_approach_up: float = 0.5  # largest world-z component of the approach axis (0.5: 30 deg upwards)

@@ -15,8 +15,8 @@ Label of any pose (also used to score predicted grasps), as in the facts file:
 - collision: no object surface sample (and no part interior) inside the simulator's hand collision boxes
   :func:`grasping.gripper.hand_boxes` at that opening.
 
-A candidate is labelled at the opening an executor commands, its width + ``LABEL_MARGIN`` (10 mm, as
-``pickplace``'s planner and :mod:`grasping.evaluate`), and, where it is not positive there, again fully open
+A candidate is labelled at the opening an executor commands, its width + ``gripper.COMMAND_MARGIN`` (10 mm:
+``pickplace``'s planner, :mod:`grasping.evaluate`), and, where it is not positive there, again fully open
 (the planner's retry; the release's open-gripper criterion). ``openings`` holds the opening its label is for.
 
 Annotations are cached as ``<cache>/annotations/<object-id>.npz`` (all candidates with their flags).
@@ -40,10 +40,8 @@ SAMPLING_CONE = 0.35
 from: narrower than the friction cone (26.6 deg) because a pad tilted much further against a flat face
 overlaps it even 5 mm away, wide enough for a closing line square to the axis of a cone or tapered cup of
 up to about 23 deg half-angle (0.2 rad left such objects without any positive)."""
-LABEL_MARGIN = 0.01
-"""A candidate is labelled at its width + this (m), capped at the hand's maximum, then fully open."""
 ANNOTATION_VERSION = 3
-"""3: labels at width + LABEL_MARGIN or fully open (2: at width + gripper.EXTRA_OPENING, 5 mm, only)."""
+"""3: labels at width + gripper.COMMAND_MARGIN or fully open (2: at width + 5 mm only)."""
 DEFAULT_CACHE = Path(__file__).resolve().parents[2] / ".cache" / "grasping"
 
 
@@ -311,7 +309,7 @@ def annotate_object(obj: ProceduralObject, n_samples: int = 1000, n_approach: in
     rng = np.random.default_rng([obj.seed, seed, 7])
     query = MeshQuery.from_object(obj, seed=int(rng.integers(1 << 31)))
     X, chords = sample_candidates(query, rng, n_samples, n_approach, mesh=obj.mesh)
-    openings = np.minimum(chords + LABEL_MARGIN, gripper.MAX_OPENING)
+    openings = np.minimum(chords + gripper.COMMAND_MARGIN, gripper.MAX_OPENING)
     lab = label_poses(query, X, openings, mu)
     retry = np.flatnonzero(~lab["positive"] & (openings < gripper.MAX_OPENING))
     if len(retry):

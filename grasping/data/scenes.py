@@ -25,7 +25,6 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import ConvexHull, cKDTree
 
-from grasping import gripper
 from grasping.data import labels as lab
 from grasping.data import render
 from grasping.data.annotate import (
@@ -324,6 +323,3 @@ def generate_dataset(out: Path, split: str = "train", n_objects: int = 1000, n_s
               f"({workers} worker(s))", file=sys.stderr)
     return meta
 
-
-def grasp_opening(widths: np.ndarray) -> np.ndarray:
-    return gripper.opening_for_width(widths)

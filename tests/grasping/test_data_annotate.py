@@ -75,7 +75,7 @@ def test_box_positives_are_antipodal_and_collision_free(box_annotation):
             closing = -y if k == 0 else y
             assert -normal @ closing >= np.cos(np.arctan(A.FRICTION)) - 1e-6, "inside the friction cone"
         assert abs(np.linalg.norm(c[0] - c[1]) - ann.widths[i]) < 1e-5
-        assert (abs(ann.openings[i] - min(ann.widths[i] + A.LABEL_MARGIN, gripper.MAX_OPENING)) < 1e-6
+        assert (abs(ann.openings[i] - min(ann.widths[i] + gripper.COMMAND_MARGIN, gripper.MAX_OPENING)) < 1e-6
                 or ann.openings[i] == gripper.MAX_OPENING)
         local = (dense - X[:3, 3]) @ X[:3, :3]
         assert not gripper.points_in_hand(local, float(ann.openings[i]), margin=-0.001).any()
@@ -110,13 +110,13 @@ def test_labels_at_the_executors_opening_then_fully_open():
     chord = 2 * 0.0325 * (1 - 0.015 / 0.077)
     tight = A.label_poses(q, X[None], np.array([chord + gripper.EXTRA_OPENING]))
     assert tight["friction_ok"][0] and not tight["collision_free"][0]
-    roomy = A.label_poses(q, X[None], np.array([chord + A.LABEL_MARGIN]))
+    roomy = A.label_poses(q, X[None], np.array([chord + gripper.COMMAND_MARGIN]))
     assert roomy["positive"][0] and abs(roomy["widths"][0] - chord) < 2e-3
     obj = _cone(0.1)
     ann = A.annotate_object(obj, n_samples=300, n_approach=8)
     assert ann.positive.sum() >= 20
     pos = ann.positives()
-    at_margin = np.isclose(pos.openings, np.minimum(pos.widths + A.LABEL_MARGIN, gripper.MAX_OPENING), atol=2e-3)
+    at_margin = np.isclose(pos.openings, np.minimum(pos.widths + gripper.COMMAND_MARGIN, gripper.MAX_OPENING), atol=2e-3)
     assert np.all(at_margin | (pos.openings == gripper.MAX_OPENING)) and at_margin.any()
     # the positives are positive again at the opening each was labelled for (other surface samples, float32
     # poses: a few marginal contacts flip)
