@@ -1,7 +1,7 @@
 """Evaluate grasp generators on held-out scenes (objects from procedural seeds never used for training).
 
     python -m grasping.evaluate --checkpoint .cache/grasping/runs/cpu_small/checkpoint_last.pt \\
-        --data .cache/grasping/datasets/heldout --out out/eval [--scenes 20] [--no-physics]
+        --data .cache/grasping/datasets/heldout --out out/eval [--scenes 20] [--no-physics] [--workers 2]
 
 For each scene view (the stored cloud of the dataset, camera frame, with its object segments) every
 generator (the checkpoint's Contact-GraspNet and the antipodal baseline ``grasping.antipodal``) predicts
@@ -22,6 +22,8 @@ object too large for the hand, or boxed in by its neighbours, fails every genera
 (the paper's plot: success rate vs coverage while lowering the score threshold; coverage = fraction of
 ground-truth grasps whose base lies within 2 cm of a predicted grasp's base), ``precision.png``.
 ``python -m grasping.compare RUN_A RUN_B`` compares two such runs object by object (``grasping.compare``).
+``--workers N`` evaluates N scenes at a time in worker processes (``--executor ray``: on a Ray cluster); the
+records are those of one worker.
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ from grasping.data.annotate import (
     hand_collision,
     pad_rays,
 )
+from grasping.parallel import add_executor_arguments
 
 COVERAGE_RADIUS = 0.02
 MIN_SEGMENT_POINTS = 50
@@ -161,53 +164,73 @@ def load_generators(checkpoint: str | None, device: str = "cpu", baseline: bool 
 
 def evaluate(generators: dict, data_dir: Path, n_scenes: int | None = None, views_per_scene: int = 1,
              physics: bool = True, seed: int = 0, progress: bool = True,
-             opening_margin: float = gripper.COMMAND_MARGIN,
-             open_wide_retry: bool = True, cache: str | Path = S.DEFAULT_CACHE) -> dict:
-    """Run every generator on the scenes; returns per-generator raw records."""
+             opening_margin: float = gripper.COMMAND_MARGIN, open_wide_retry: bool = True,
+             cache: str | Path = S.DEFAULT_CACHE, executor: str = "serial", workers: int = 1,
+             address: str | None = None) -> dict:
+    """Run every generator on the scenes; returns per-generator raw records.
+
+    With ``workers`` > 1 (``executor`` local or ray, :mod:`grasping.parallel`) the scenes run in worker
+    processes, each with its own copy of the generators (torch on one thread); the records are merged in
+    scene order and do not depend on the worker count (scene i's seed is ``seed + i``)."""
     from tqdm import tqdm
+
+    from grasping.parallel import map_tasks
 
     files = sorted(f for f in Path(data_dir).glob("scene_*.npz") if ".tmp" not in f.name)[:n_scenes]
     if not files:
         raise FileNotFoundError(f"no scenes in {data_dir}")
+    tasks = [(generators, str(path), si, views_per_scene, physics, seed + si, opening_margin, open_wide_retry,
+              str(cache)) for si, path in enumerate(files)]
     records = {name: {"grasps": [], "objects": [], "coverage": []} for name in generators}
-    for si, path in enumerate(tqdm(files, desc="scenes", file=sys.stderr, disable=not progress)):
-        data = S.load_scene(path)
-        scene = S.scene_from_file(data)
-        geo = SceneGeometry(scene, cache)
-        gt_base = scene.X_WG[:, :3, 3]
-        for v in range(min(views_per_scene, data["points"].shape[0])):
-            pts = data["points"][v].astype(np.float64)
-            segs = data["segments"][v].astype(np.int64) - 1  # -1: table
-            X_WC = data["X_WC"][v]
-            visible = [k for k in range(len(scene.object_ids)) if (segs == k).sum() >= MIN_SEGMENT_POINTS]
-            for name, gen in generators.items():
-                t0 = time.perf_counter()
-                g = gen.predict(pts, segments=segs, seed=seed + si, up_C=up_in_camera(X_WC[:3, :3]))
-                dt = time.perf_counter() - t0
-                X_WG = np.einsum("ij,njk->nik", X_WC, g.X) if len(g) else np.zeros((0, 4, 4))
-                lab = scene_labels(geo, X_WG, g.widths, margin=opening_margin, open_wide_retry=open_wide_retry)
-                rec = records[name]
-                for i in range(len(g)):
-                    rec["grasps"].append({"scene": si, "view": v, "score": float(g.scores[i]),
-                                          "segment": int(g.segment_ids[i]), "positive": bool(lab["positive"][i])})
-                # coverage per score threshold is computed later from the base positions
-                rec["coverage"].append({"scene": si, "view": v, "scores": g.scores.tolist(),
-                                        "gt_near": _coverage_lists(gt_base, X_WG[:, :3, 3]), "n_gt": len(gt_base),
-                                        "seconds": dt})
-                for k in visible:
-                    mine = np.flatnonzero(g.segment_ids == k)
-                    mine = mine[np.argsort(-g.scores[mine], kind="stable")]
-                    top1 = {"scene": si, "view": v, "object": scene.object_ids[k], "n_grasps": len(mine),
-                            "n_gt": int((scene.grasp_object == k).sum()),
-                            "top1_analytic": bool(lab["positive"][mine[0]]) if len(mine) else False,
-                            "top10_analytic": float(lab["positive"][mine[:10]].mean()) if len(mine) else 0.0,
-                            "top1_physics": None}
-                    if physics and len(mine):
-                        i = mine[0]
-                        top1["top1_physics"] = _physics(scene, k, X_WG[i], lab, i, cache)
-                    elif physics:
-                        top1["top1_physics"] = False
-                    rec["objects"].append(top1)
+    parts = map_tasks(_evaluate_scene, tasks, executor=executor, workers=workers, ordered=True, address=address)
+    for _, part in tqdm(parts, total=len(tasks), desc="scenes", file=sys.stderr, disable=not progress):
+        for name, rec in part.items():
+            for key, rows in rec.items():
+                records[name][key].extend(rows)
+    return records
+
+
+def _evaluate_scene(task: tuple) -> dict:
+    """The records of every generator on one scene file (worker entry point of :func:`evaluate`)."""
+    generators, path, si, views_per_scene, physics, seed, opening_margin, open_wide_retry, cache = task
+    records = {name: {"grasps": [], "objects": [], "coverage": []} for name in generators}
+    data = S.load_scene(path)
+    scene = S.scene_from_file(data)
+    geo = SceneGeometry(scene, cache)
+    gt_base = scene.X_WG[:, :3, 3]
+    for v in range(min(views_per_scene, data["points"].shape[0])):
+        pts = data["points"][v].astype(np.float64)
+        segs = data["segments"][v].astype(np.int64) - 1  # -1: table
+        X_WC = data["X_WC"][v]
+        visible = [k for k in range(len(scene.object_ids)) if (segs == k).sum() >= MIN_SEGMENT_POINTS]
+        for name, gen in generators.items():
+            t0 = time.perf_counter()
+            g = gen.predict(pts, segments=segs, seed=seed, up_C=up_in_camera(X_WC[:3, :3]))
+            dt = time.perf_counter() - t0
+            X_WG = np.einsum("ij,njk->nik", X_WC, g.X) if len(g) else np.zeros((0, 4, 4))
+            lab = scene_labels(geo, X_WG, g.widths, margin=opening_margin, open_wide_retry=open_wide_retry)
+            rec = records[name]
+            for i in range(len(g)):
+                rec["grasps"].append({"scene": si, "view": v, "score": float(g.scores[i]),
+                                      "segment": int(g.segment_ids[i]), "positive": bool(lab["positive"][i])})
+            # coverage per score threshold is computed later from the base positions
+            rec["coverage"].append({"scene": si, "view": v, "scores": g.scores.tolist(),
+                                    "gt_near": _coverage_lists(gt_base, X_WG[:, :3, 3]), "n_gt": len(gt_base),
+                                    "seconds": dt})
+            for k in visible:
+                mine = np.flatnonzero(g.segment_ids == k)
+                mine = mine[np.argsort(-g.scores[mine], kind="stable")]
+                top1 = {"scene": si, "view": v, "object": scene.object_ids[k], "n_grasps": len(mine),
+                        "n_gt": int((scene.grasp_object == k).sum()),
+                        "top1_analytic": bool(lab["positive"][mine[0]]) if len(mine) else False,
+                        "top10_analytic": float(lab["positive"][mine[:10]].mean()) if len(mine) else 0.0,
+                        "top1_physics": None}
+                if physics and len(mine):
+                    i = mine[0]
+                    top1["top1_physics"] = _physics(scene, k, X_WG[i], lab, i, cache)
+                elif physics:
+                    top1["top1_physics"] = False
+                rec["objects"].append(top1)
     return records
 
 
@@ -378,7 +401,8 @@ def arguments() -> argparse.ArgumentParser:
                    help="re-rank Contact-GraspNet's grasps with the learned re-scorer (grasping.rescore)")
     p.add_argument("--rescorer", default="", help="with --rescore, its checkpoint (default: the shipped one)")
     p.add_argument("--cache", default=str(S.DEFAULT_CACHE), help="annotation cache (imported meshes live there)")
-    p.add_argument("--threads", type=int, default=0)
+    p.add_argument("--threads", type=int, default=0, help="torch threads of this process (0: torch's default)")
+    add_executor_arguments(p)
     return p
 
 
@@ -412,8 +436,11 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit("nothing to evaluate: give --checkpoint and/or keep the baseline")
     if a.opening_margin < 0:
         raise SystemExit(f"--opening-margin must be >= 0 m, got {a.opening_margin}")
+    if a.workers < 1:
+        raise SystemExit(f"--workers must be >= 1, got {a.workers}")
     records = evaluate(gens, Path(a.data), a.scenes, a.views, physics=not a.no_physics,
-                       opening_margin=a.opening_margin, open_wide_retry=not a.no_open_wide_retry, cache=a.cache)
+                       opening_margin=a.opening_margin, open_wide_retry=not a.no_open_wide_retry, cache=a.cache,
+                       executor=a.executor, workers=a.workers, address=a.ray_address)
     summary = summarize(records)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -96,6 +96,30 @@ def test_evaluate_cli_writes_summary_and_plots(heldout, tmp_path):
     assert "top1_physics" not in cmp["all"]
 
 
+def test_worker_processes_give_the_records_of_one_process(heldout, tmp_path):
+    """Scenes evaluated two at a time in spawned workers: the same records, merged in scene order."""
+    data = tmp_path / "two"
+    S.generate_dataset(data, split="heldout", n_objects=12, n_scenes=2, n_views=1, cache=heldout.parent / "cache",
+                       executor="serial", workers=1, n_store=4096)
+    cfg = T.load_config(T.REPO / "grasping" / "configs" / "tiny.yaml", {"out": str(tmp_path / "run")})
+    cfg["data"]["train"] = str(heldout)
+    cfg["optim"]["iterations"] = 2
+    T.train(cfg, progress=False)
+    gens = E.load_generators(str(tmp_path / "run" / "checkpoint_last.pt"), baseline=False)
+    kwargs = {"physics": False, "progress": False, "cache": heldout.parent / "cache"}
+    one = E.evaluate(gens, data, **kwargs)
+    two = E.evaluate(gens, data, executor="local", workers=2, **kwargs)
+    assert set(two) == {"contact_graspnet"}
+    assert {o["scene"] for o in one["contact_graspnet"]["objects"]} == {0, 1}
+    for records in (one, two):  # all but the timings
+        for rec in records.values():
+            for row in rec["coverage"]:
+                assert row.pop("seconds") >= 0.0
+    assert json.dumps(two, sort_keys=True) == json.dumps(one, sort_keys=True)
+    with pytest.raises(SystemExit, match="--workers must be >= 1, got 0"):
+        E.main(["--data", str(data), "--out", str(tmp_path / "e"), "--workers", "0"])
+
+
 def test_refuses_training_data(tmp_path):
     (tmp_path / "dataset.json").write_text(json.dumps({"split": "train"}))
     with pytest.raises(SystemExit):
