@@ -28,6 +28,7 @@ from scipy.spatial import ConvexHull, cKDTree
 from grasping.data import labels as lab
 from grasping.data import render
 from grasping.data.annotate import (
+    ANNOTATION_VERSION,
     DEFAULT_CACHE,
     Annotation,
     MeshQuery,
@@ -42,7 +43,7 @@ TABLE_SIZE = 0.8
 PLACEMENT_HALF = 0.3
 N_OBJECTS = (8, 12)
 MAX_GRASPS_PER_OBJECT = 1500
-SCENE_VERSION = 1
+SCENE_VERSION = 2  # 2: the grasps' subsampling draws on its own stream (sample_scene)
 
 
 @dataclass
@@ -126,7 +127,9 @@ def sample_scene(pool: list[str], rng: np.random.Generator, cache: str | Path = 
                 poses.append(X)
                 feet.append(foot)
                 break
-    return _scene_grasps(ids, np.array(poses), cache, rng)
+    # The annotations' subsampling draws on a stream of its own, so that what ``rng`` draws next (the views)
+    # does not depend on how many grasps each annotation holds.
+    return _scene_grasps(ids, np.array(poses), cache, rng.spawn(1)[0])
 
 
 def _scene_grasps(ids: list[str], X_WO: np.ndarray, cache: str, rng: np.random.Generator) -> Scene:
@@ -295,14 +298,14 @@ def generate_dataset(out: Path, split: str = "train", n_objects: int = 1000, n_s
         raise RuntimeError(f"only {len(pool) - len(imported)} of objects 0..{n_objects - 1} of split {split!r} are "
                            f"annotated in {cache}: run `python -m grasping.data.generate annotate --split {split} "
                            f"--count {n_objects}` first (scenes depend on the whole pool)")
-    meta = {"version": SCENE_VERSION, "split": split, "n_objects": n_objects, "pool_size": len(pool),
-            "n_views": n_views, "n_store": n_store, "seed": seed, "camera": render.STATION_CAMERA.__dict__,
-            "table_size": TABLE_SIZE, "placement_half": PLACEMENT_HALF, "contact_radius": lab.CONTACT_RADIUS,
-            "meshes": imported}
+    meta = {"version": SCENE_VERSION, "annotation_version": ANNOTATION_VERSION, "split": split,
+            "n_objects": n_objects, "pool_size": len(pool), "n_views": n_views, "n_store": n_store, "seed": seed,
+            "camera": render.STATION_CAMERA.__dict__, "table_size": TABLE_SIZE, "placement_half": PLACEMENT_HALF,
+            "contact_radius": lab.CONTACT_RADIUS, "meshes": imported}
     meta_path = out / "dataset.json"
     if meta_path.is_file():
         old = json.loads(meta_path.read_text())
-        for key in ("split", "n_views", "n_store", "seed", "meshes"):
+        for key in ("version", "annotation_version", "split", "n_views", "n_store", "seed", "meshes"):
             if old.get(key, [] if key == "meshes" else None) != meta[key]:
                 raise ValueError(f"{out} was generated with {key}={old.get(key)!r}, not {meta[key]!r}")
     meta["n_scenes"] = max(n_scenes, json.loads(meta_path.read_text()).get("n_scenes", 0)

@@ -1,6 +1,7 @@
 """Scenes, rendering and labels: 8-12 objects resting apart on the table, scene-collision-free grasps, views
 with the station camera's intrinsics and noise, per-point labels within the 5 mm contact radius."""
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -119,3 +120,31 @@ def test_dataset_views_and_labels(tiny):
         t = pts[idx] + w[:, None] / 2 * b_dir - gripper.BASELINE_DEPTH * a_dir
         assert np.allclose(t, Xl[:, :, 3], atol=1e-5)
         assert np.all(data["segments"][v][idx] > 0), "contacts lie on objects, not the table"
+
+
+def test_the_views_do_not_depend_on_the_annotations_grasp_counts(tiny, monkeypatch):
+    """The annotations' subsampling draws on a stream of its own: with fewer grasps kept per object the
+    scene has the same objects and poses, and the generator draws the same views after it."""
+    _, cache = tiny
+    pool = S.dataset_pool("train", 12, cache)
+    rng = np.random.default_rng(5)
+    full = S.sample_scene(pool, rng, cache)
+    after_full = rng.random(8)
+    monkeypatch.setattr(S, "MAX_GRASPS_PER_OBJECT", 40)
+    rng = np.random.default_rng(5)
+    few = S.sample_scene(pool, rng, cache)
+    assert few.object_ids == full.object_ids and np.array_equal(few.X_WO, full.X_WO)
+    assert 0 < len(few.X_WG) < len(full.X_WG)
+    assert np.array_equal(rng.random(8), after_full)
+
+
+def test_a_dataset_of_another_scene_version_is_not_resumed(tiny, tmp_path):
+    out, cache = tiny
+    meta = json.loads((out / "dataset.json").read_text())
+    assert meta["version"] == S.SCENE_VERSION and meta["annotation_version"] == S.ANNOTATION_VERSION
+    meta["version"] = S.SCENE_VERSION - 1
+    out = tmp_path / "old"
+    out.mkdir()
+    (out / "dataset.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match=f"generated with version={S.SCENE_VERSION - 1}, not {S.SCENE_VERSION}"):
+        S.generate_dataset(out, "train", n_objects=12, n_scenes=1, n_views=2, n_store=4096, cache=cache)
