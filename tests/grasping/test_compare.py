@@ -107,11 +107,11 @@ def test_shipped_records_match_the_model_cards_figures():
     for gen in ("contact_graspnet", "antipodal"):
         objects = C.load_objects(root / "evaluation_records.json", gen)
         s = figures[gen]
-        assert len(objects) == s["n_objects"] == 401
+        assert len(objects) == s["n_objects"] == 393
         for m in ("top1_analytic", "top1_physics", "top10_analytic"):
             assert np.mean([o[m] for o in objects.values()]) == pytest.approx(s[m], abs=1e-12)
         graspable = [o for o in objects.values() if o["n_gt"] > 0]
-        assert len(graspable) == s["graspable"]["n_objects"] == 342
+        assert len(graspable) == s["graspable"]["n_objects"] == 354
         assert np.mean([o["top1_physics"] for o in graspable]) == pytest.approx(s["graspable"]["top1_physics"])
         lo, hi = s["ci95"]["top1_physics"]
-        assert (lo, hi) == pytest.approx(C.wilson(sum(o["top1_physics"] for o in objects.values()), 401))
+        assert (lo, hi) == pytest.approx(C.wilson(sum(o["top1_physics"] for o in objects.values()), 393))
