@@ -303,13 +303,12 @@ def generate_dataset(out: Path, split: str = "train", n_objects: int = 1000, n_s
             "camera": render.STATION_CAMERA.__dict__, "table_size": TABLE_SIZE, "placement_half": PLACEMENT_HALF,
             "contact_radius": lab.CONTACT_RADIUS, "meshes": imported}
     meta_path = out / "dataset.json"
-    if meta_path.is_file():
-        old = json.loads(meta_path.read_text())
+    old = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+    if old:
         for key in ("version", "annotation_version", "split", "n_views", "n_store", "seed", "meshes"):
             if old.get(key, [] if key == "meshes" else None) != meta[key]:
                 raise ValueError(f"{out} was generated with {key}={old.get(key)!r}, not {meta[key]!r}")
-    meta["n_scenes"] = max(n_scenes, json.loads(meta_path.read_text()).get("n_scenes", 0)
-                           if meta_path.is_file() else 0)
+    meta["n_scenes"] = max(n_scenes, old.get("n_scenes", 0))
     meta_path.write_text(json.dumps(meta, indent=1))
     tasks = [(str(out / f"scene_{i:06d}.npz"), pool, (seed, SPLIT_SEED.get(split, 99), i), n_views, n_store,
               str(cache)) for i in range(n_scenes) if not (out / f"scene_{i:06d}.npz").is_file()]
