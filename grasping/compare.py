@@ -6,15 +6,19 @@
 The arguments are output folders of ``python -m grasping.evaluate`` (or their ``records.json``). Two runs
 of one generator (A = the first folder, B = the second), or two generators of one run (``--against``),
 are compared on the same visible objects, matched by (scene, view, object id); a run that does not cover
-the same objects, or whose objects have other ground-truth counts (another dataset), is an error. Per measure:
+the same objects is an error, and so is one whose objects have other ground-truth counts (``n_gt``) on more
+than ``MAX_GT_MISMATCH`` of them (another annotation or dataset). Below that, the runs are paired and the
+count is reported: the same dataset made on another CPU differs in a few objects' counts, where floating-point
+rounding tips borderline candidates of the annotation (an AMD EPYC's remake of the Intel-made held-out scenes:
+29 of 393 objects, 3 of them with another top-1 outcome for the same network). Per measure:
 
 - top-1 analytic and top-1 physics (per object, success or not): each side's rate with its Wilson 95 %
   interval, the objects B gains and loses against A, and the exact two-sided McNemar p-value (a binomial
   test of the gained against the lost, the only objects that carry information in a paired comparison);
 - top-10 analytic (per object, a fraction): the mean paired difference B - A with a 95 % t-interval.
 
-The same rows follow over the graspable objects (at least one ground-truth grasp clear of the scene)
-where both runs recorded ``n_gt``. ``--json FILE`` writes the numbers; ``--list`` prints the objects
+The same rows follow over the graspable objects (at least one ground-truth grasp clear of the scene in
+both runs) where both runs recorded ``n_gt``. ``--json FILE`` writes the numbers; ``--list`` prints the objects
 gained and lost.
 """
 
@@ -31,6 +35,9 @@ LEVEL = 0.95
 """Confidence level of every interval."""
 
 BINARY_MEASURES = ("top1_analytic", "top1_physics")
+MAX_GT_MISMATCH = 0.2
+"""Largest share of paired objects whose ground-truth counts may differ (another machine's remake of a
+dataset); a new annotation changes nearly every object's count."""
 
 
 def wilson(successes: int, n: int, level: float = LEVEL) -> tuple[float, float]:
@@ -98,6 +105,12 @@ def paired_fraction(a: np.ndarray, b: np.ndarray, level: float = LEVEL) -> dict:
     return {"n": n, "a": float(a.mean()), "b": float(b.mean()), "difference": mean, "difference_ci": ci}
 
 
+def ground_truth_mismatch(objects_a: dict[tuple, dict], objects_b: dict[tuple, dict]) -> list[tuple]:
+    """The objects of both runs whose ground-truth grasp counts (``n_gt``) differ, in key order."""
+    return [k for k in sorted(objects_a.keys() & objects_b.keys()) if "n_gt" in objects_a[k]
+            and "n_gt" in objects_b[k] and objects_a[k]["n_gt"] != objects_b[k]["n_gt"]]
+
+
 def compare(objects_a: dict[tuple, dict], objects_b: dict[tuple, dict], names: tuple[str, str] = ("A", "B")) -> dict:
     """Paired statistics of two runs over the same objects: {"all": {measure: ...}, "graspable": {...}}."""
     if objects_a.keys() != objects_b.keys():
@@ -108,16 +121,16 @@ def compare(objects_a: dict[tuple, dict], objects_b: dict[tuple, dict], names: t
                          f"only in {names[1]}: {only_b[:3]}{' ...' if len(only_b) > 3 else ''}): compare runs "
                          f"on the same dataset, scenes and views")
     keys = sorted(objects_a)
-    differ = [k for k in keys if "n_gt" in objects_a[k] and "n_gt" in objects_b[k]
-              and objects_a[k]["n_gt"] != objects_b[k]["n_gt"]]
-    if differ:
+    differ = ground_truth_mismatch(objects_a, objects_b)
+    if len(differ) > MAX_GT_MISMATCH * len(keys):
         raise ValueError(f"{names[0]} and {names[1]} name the same objects but not the same scenes: {len(differ)} "
-                         f"objects have other ground-truth grasp counts (n_gt), e.g. {differ[0]}: "
+                         f"of {len(keys)} objects have other ground-truth grasp counts (n_gt; at most "
+                         f"{MAX_GT_MISMATCH:.0%} may, for a dataset remade on another machine), e.g. {differ[0]}: "
                          f"{objects_a[differ[0]]['n_gt']} and {objects_b[differ[0]]['n_gt']}; compare runs on one "
                          f"dataset")
     groups = {"all": keys}
     if all("n_gt" in objects_a[k] and "n_gt" in objects_b[k] for k in keys):
-        groups["graspable"] = [k for k in keys if objects_a[k]["n_gt"] > 0]
+        groups["graspable"] = [k for k in keys if objects_a[k]["n_gt"] > 0 and objects_b[k]["n_gt"] > 0]
     out = {}
     for group, ks in groups.items():
         rows = {}
@@ -180,10 +193,16 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit("with one run, name the second generator with --against (e.g. --against antipodal)")
     names = (f"{a.runs[0]}:{a.generator}", f"{run_b}:{gen_b}")
     try:
-        result = compare(load_objects(a.runs[0], a.generator), load_objects(run_b, gen_b), names)
+        objects_a, objects_b = load_objects(a.runs[0], a.generator), load_objects(run_b, gen_b)
+        result = compare(objects_a, objects_b, names)
     except (FileNotFoundError, KeyError, ValueError) as e:
         raise SystemExit(f"grasping.compare: {e.args[0] if e.args else e}") from None
+    differ = ground_truth_mismatch(objects_a, objects_b)
     print(f"A = {names[0]}\nB = {names[1]}\n")
+    if differ:
+        print(f"note: {len(differ)} of {len(objects_a)} objects have other ground-truth grasp counts in A and B "
+              f"(the dataset remade on another machine?), e.g. {differ[0]}: {objects_a[differ[0]]['n_gt']} and "
+              f"{objects_b[differ[0]]['n_gt']}; paired all the same\n")
     print(table(result, ("A", "B")))
     if a.list:
         for group, rows in result.items():
@@ -192,7 +211,8 @@ def main(argv: list[str] | None = None) -> int:
                     print(f"\n{group}, {m}: gained {r['gained_objects']}\n{group}, {m}: lost {r['lost_objects']}")
     if a.json:
         Path(a.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(a.json).write_text(json.dumps({"a": names[0], "b": names[1], "level": LEVEL, **result}, indent=1))
+        Path(a.json).write_text(json.dumps({"a": names[0], "b": names[1], "level": LEVEL,
+                                            "n_gt_differs": len(differ), **result}, indent=1))
     return 0
 
 

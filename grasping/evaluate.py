@@ -17,7 +17,11 @@ grasps per segment. Each predicted grasp gets
 Outputs in ``--out``: ``summary.json`` (per generator: top-1 / top-10 precision per object by analytic
 label, top-1 physics success, each top-1 rate's Wilson 95 % interval under ``ci95``, coverage, the
 success-vs-coverage curve; and, under ``graspable``, the same precisions over the visible objects that have at least one ground-truth grasp clear of their scene: an
-object too large for the hand, or boxed in by its neighbours, fails every generator's top-1 alike),
+object too large for the hand, or boxed in by its neighbours, fails every generator's top-1 alike; under
+``best_of_proposals``, the top-1 rates a perfect re-ranking of each object's proposals would reach, which
+tells whether a generator's ranking or its proposals hold it back; with ``--ground-truth``, a row
+``ground_truth`` of random ground-truth grasps per object, checked the same way: the ceiling that the scenes
+and the checks put on any generator),
 ``records.json`` (per object: ``n_gt``, its ground-truth grasps clear of the scene), ``success_coverage.png``
 (the paper's plot: success rate vs coverage while lowering the score threshold; coverage = fraction of
 ground-truth grasps whose base lies within 2 cm of a predicted grasp's base), ``precision.png``.
@@ -55,6 +59,8 @@ COVERAGE_RADIUS = 0.02
 MIN_SEGMENT_POINTS = 50
 MIN_CURVE_GRASPS = 20
 """A point of the success-vs-coverage curve needs at least this many grasps above its threshold."""
+GROUND_TRUTH = "ground_truth"
+"""The records' name of the ground-truth row (``--ground-truth``): no generator may take it."""
 
 
 class SceneGeometry:
@@ -166,8 +172,9 @@ def evaluate(generators: dict, data_dir: Path, n_scenes: int | None = None, view
              physics: bool = True, seed: int = 0, progress: bool = True,
              opening_margin: float = gripper.COMMAND_MARGIN, open_wide_retry: bool = True,
              cache: str | Path = S.DEFAULT_CACHE, executor: str = "serial", workers: int = 1,
-             address: str | None = None) -> dict:
-    """Run every generator on the scenes; returns per-generator raw records.
+             address: str | None = None, ground_truth: bool = False) -> dict:
+    """Run every generator on the scenes; returns per-generator raw records (and, with ``ground_truth``,
+    those of the scenes' own ground-truth grasps under ``GROUND_TRUTH``, see ``_ground_truth_rows``).
 
     With ``workers`` > 1 (``executor`` local or ray, :mod:`grasping.parallel`) the scenes run in worker
     processes, each with its own copy of the generators (torch on one thread); the records are merged in
@@ -179,9 +186,12 @@ def evaluate(generators: dict, data_dir: Path, n_scenes: int | None = None, view
     files = sorted(f for f in Path(data_dir).glob("scene_*.npz") if ".tmp" not in f.name)[:n_scenes]
     if not files:
         raise FileNotFoundError(f"no scenes in {data_dir}")
+    if GROUND_TRUTH in generators:
+        raise ValueError(f"a generator may not be named {GROUND_TRUTH!r}: that is the ground-truth row's name")
     tasks = [(generators, str(path), si, views_per_scene, physics, seed + si, opening_margin, open_wide_retry,
-              str(cache)) for si, path in enumerate(files)]
-    records = {name: {"grasps": [], "objects": [], "coverage": []} for name in generators}
+              str(cache), ground_truth) for si, path in enumerate(files)]
+    names = [*generators, GROUND_TRUTH] if ground_truth else list(generators)
+    records = {name: {"grasps": [], "objects": [], "coverage": []} for name in names}
     parts = map_tasks(_evaluate_scene, tasks, executor=executor, workers=workers, ordered=True, address=address)
     for _, part in tqdm(parts, total=len(tasks), desc="scenes", file=sys.stderr, disable=not progress):
         for name, rec in part.items():
@@ -192,8 +202,9 @@ def evaluate(generators: dict, data_dir: Path, n_scenes: int | None = None, view
 
 def _evaluate_scene(task: tuple) -> dict:
     """The records of every generator on one scene file (worker entry point of :func:`evaluate`)."""
-    generators, path, si, views_per_scene, physics, seed, opening_margin, open_wide_retry, cache = task
-    records = {name: {"grasps": [], "objects": [], "coverage": []} for name in generators}
+    generators, path, si, views_per_scene, physics, seed, opening_margin, open_wide_retry, cache, ground_truth = task
+    names = [*generators, GROUND_TRUTH] if ground_truth else list(generators)
+    records = {name: {"grasps": [], "objects": [], "coverage": []} for name in names}
     data = S.load_scene(path)
     scene = S.scene_from_file(data)
     geo = SceneGeometry(scene, cache)
@@ -220,18 +231,56 @@ def _evaluate_scene(task: tuple) -> dict:
             for k in visible:
                 mine = np.flatnonzero(g.segment_ids == k)
                 mine = mine[np.argsort(-g.scores[mine], kind="stable")]
-                top1 = {"scene": si, "view": v, "object": scene.object_ids[k], "n_grasps": len(mine),
-                        "n_gt": int((scene.grasp_object == k).sum()),
-                        "top1_analytic": bool(lab["positive"][mine[0]]) if len(mine) else False,
-                        "top10_analytic": float(lab["positive"][mine[:10]].mean()) if len(mine) else 0.0,
-                        "top1_physics": None}
-                if physics and len(mine):
-                    i = mine[0]
-                    top1["top1_physics"] = _physics(scene, k, X_WG[i], lab, i, cache)
-                elif physics:
-                    top1["top1_physics"] = False
-                rec["objects"].append(top1)
+                rec["objects"].append(_object_row(scene, si, v, k, mine, X_WG, lab, physics, cache))
+        if ground_truth:
+            _ground_truth_rows(records[GROUND_TRUTH], scene, geo, si, v, visible, physics, seed, opening_margin,
+                               open_wide_retry, cache)
     return records
+
+
+def _object_row(scene: S.Scene, si: int, v: int, k: int, ranked: np.ndarray, X_WG: np.ndarray, lab: dict,
+                physics: bool, cache: str | Path) -> dict:
+    """The record of visible object k from its grasps ``ranked`` (indices into X_WG and the labels ``lab``,
+    best first): top-1 / top-10 analytic, top-1 physics, and the best of these proposals (the best-ranked
+    analytic positive, physics-checked)."""
+    row = {"scene": si, "view": v, "object": scene.object_ids[k], "n_grasps": len(ranked),
+           "n_gt": int((scene.grasp_object == k).sum()),
+           "top1_analytic": bool(lab["positive"][ranked[0]]) if len(ranked) else False,
+           "top10_analytic": float(lab["positive"][ranked[:10]].mean()) if len(ranked) else 0.0,
+           "top1_physics": None}
+    positives = ranked[lab["positive"][ranked]]
+    row["best_analytic"] = bool(len(positives))
+    row["best_physics"] = None
+    if physics and len(ranked):
+        i = ranked[0]
+        row["top1_physics"] = _physics(scene, k, X_WG[i], lab, i, cache)
+        if not len(positives):
+            row["best_physics"] = False
+        elif positives[0] == i:
+            row["best_physics"] = row["top1_physics"]
+        else:
+            row["best_physics"] = _physics(scene, k, X_WG[positives[0]], lab, positives[0], cache)
+    elif physics:
+        row["top1_physics"] = row["best_physics"] = False
+    return row
+
+
+def _ground_truth_rows(rec: dict, scene: S.Scene, geo: SceneGeometry, si: int, v: int, visible: list[int],
+                       physics: bool, seed: int, opening_margin: float, open_wide_retry: bool,
+                       cache: str | Path) -> None:
+    """The ``ground_truth`` row: for each visible object, 10 of its ground-truth grasps clear of the scene
+    (a random draw, seeded per view) in place of a generator's ranked grasps, labelled and physics-checked
+    as a generator's. Its top-1 rates are what a generator that proposes only ground-truth grasps, ranked
+    at random, would reach: the ceiling these scenes and checks put on every generator."""
+    rng = np.random.default_rng((seed, v))
+    for k in visible:
+        ranked_gt = rng.permutation(np.flatnonzero(scene.grasp_object == k))[:10]
+        X_WG, widths = scene.X_WG[ranked_gt], scene.widths[ranked_gt]
+        lab = scene_labels(geo, X_WG, widths, margin=opening_margin, open_wide_retry=open_wide_retry)
+        for i in range(len(ranked_gt)):
+            rec["grasps"].append({"scene": si, "view": v, "score": 1.0, "segment": k,
+                                  "positive": bool(lab["positive"][i])})
+        rec["objects"].append(_object_row(scene, si, v, k, np.arange(len(ranked_gt)), X_WG, lab, physics, cache))
 
 
 def _physics(scene: S.Scene, k: int, X_WG: np.ndarray, lab: dict, i: int, cache: str | Path) -> bool:
@@ -268,7 +317,7 @@ def summarize(records: dict) -> dict:
         positive = np.array([g["positive"] for g in grasps], bool)
         curve = []
         thresholds = np.unique(np.quantile(scores, np.linspace(0, 1, 21))) if len(scores) else []
-        for thr in thresholds[::-1]:
+        for thr in thresholds[::-1] if rec["coverage"] else []:  # the ground-truth row has no coverage
             sel = scores >= thr
             if sel.sum() < min(MIN_CURVE_GRASPS, len(scores)):
                 continue  # a success rate of a handful of grasps is noise, not a point of the curve
@@ -299,11 +348,24 @@ def summarize(records: dict) -> dict:
                 "top1_physics": float(np.mean(graspable_phys)) if graspable_phys else None,
                 "ci95": _intervals(graspable),
             },
+            "best_of_proposals": {"all": _best_of_proposals(objs), "graspable": _best_of_proposals(graspable)},
             "success_all": float(positive.mean()) if len(positive) else float("nan"),
-            "coverage_all": curve[-1]["coverage"] if curve else 0.0,
+            "coverage_all": (curve[-1]["coverage"] if curve else 0.0) if rec["coverage"] else None,
             "seconds_per_view": float(np.mean([c["seconds"] for c in rec["coverage"]])) if rec["coverage"] else None,
             "curve": curve,
         }
+    return out
+
+
+def _best_of_proposals(objs: list[dict]) -> dict:
+    """The top-1 rates a perfect re-ranking of each object's proposals by analytic label would reach:
+    ``analytic``, the objects with at least one positive among their grasps; ``physics``, those whose
+    best-scored positive passes the physics check. None where the records predate these keys or the run
+    had no physics check."""
+    out = {}
+    for key, m in (("analytic", "best_analytic"), ("physics", "best_physics")):
+        x = [o.get(m) for o in objs]
+        out[key] = float(np.mean(x)) if x and all(v is not None for v in x) else None
     return out
 
 
@@ -329,6 +391,8 @@ def plot(summary: dict, out: Path) -> None:
     fig, ax = plt.subplots(figsize=(5, 4))
     for name, s in summary.items():
         c = s["curve"]
+        if not c:
+            continue
         ax.plot([p["coverage"] for p in c], [p["success"] for p in c], marker="o", ms=3, label=name)
     ax.set_xlabel("coverage (GT grasps within 2 cm)")
     ax.set_ylabel("success rate (analytic label)")
@@ -367,6 +431,9 @@ def arguments() -> argparse.ArgumentParser:
     p.add_argument("--views", type=int, default=1, help="views per scene")
     p.add_argument("--no-physics", action="store_true")
     p.add_argument("--no-baseline", action="store_true")
+    p.add_argument("--ground-truth", action="store_true",
+                   help=f"also a row {GROUND_TRUTH!r}: random ground-truth grasps of each object, checked as a "
+                        "generator's (the ceiling these scenes put on any generator)")
     p.add_argument("--opening-margin", type=float, default=gripper.COMMAND_MARGIN,
                    help="commanded opening = contact width + this (m); default %(default)s")
     p.add_argument("--no-open-wide-retry", action="store_true",
@@ -432,15 +499,15 @@ def main(argv: list[str] | None = None) -> int:
                            not a.no_cloud_check, a.top_down_weight, a.reorient_deg, a.keep_best, a.seat_depth,
                            a.level_deg, a.shadow_depth, a.own_shadow_depth,
                            a.rescorer if a.rescore else None)
-    if not gens:
-        raise SystemExit("nothing to evaluate: give --checkpoint and/or keep the baseline")
+    if not gens and not a.ground_truth:
+        raise SystemExit("nothing to evaluate: give --checkpoint, keep the baseline or ask for --ground-truth")
     if a.opening_margin < 0:
         raise SystemExit(f"--opening-margin must be >= 0 m, got {a.opening_margin}")
     if a.workers < 1:
         raise SystemExit(f"--workers must be >= 1, got {a.workers}")
     records = evaluate(gens, Path(a.data), a.scenes, a.views, physics=not a.no_physics,
                        opening_margin=a.opening_margin, open_wide_retry=not a.no_open_wide_retry, cache=a.cache,
-                       executor=a.executor, workers=a.workers, address=a.ray_address)
+                       executor=a.executor, workers=a.workers, address=a.ray_address, ground_truth=a.ground_truth)
     summary = summarize(records)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -462,11 +529,19 @@ def main(argv: list[str] | None = None) -> int:
     for name, s in summary.items():
         g = s["graspable"]
         print(f"{name}: top-1 analytic {_rate(s, 'top1_analytic')}, top-10 {s['top10_analytic']:.3f}, "
-              f"top-1 physics {_rate(s, 'top1_physics')}, coverage {s['coverage_all']:.3f} "
+              f"top-1 physics {_rate(s, 'top1_physics')}, coverage {_fraction(s['coverage_all'])} "
               f"({s['n_objects']} objects); graspable objects: top-1 analytic {_rate(g, 'top1_analytic')}, "
               f"top-1 physics {_rate(g, 'top1_physics')} ({g['n_objects']} objects)")
+        b = s["best_of_proposals"]
+        print(f"{name}: best of its proposals per object (a perfect ranking by analytic label): analytic "
+              f"{_fraction(b['all']['analytic'])}, physics {_fraction(b['all']['physics'])}; graspable objects: "
+              f"analytic {_fraction(b['graspable']['analytic'])}, physics {_fraction(b['graspable']['physics'])}")
     print("intervals: Wilson 95 %; `python -m grasping.compare RUN_A RUN_B` tests a difference between two runs")
     return 0
+
+
+def _fraction(x: float | None) -> str:
+    return "None" if x is None else f"{x:.3f}"
 
 
 def _rate(s: dict, measure: str) -> str:

@@ -76,12 +76,31 @@ def test_compare_needs_the_same_objects(tmp_path):
         C.compare(C.load_objects(ra, "contact_graspnet"), C.load_objects(rb, "contact_graspnet"))
     other = _run(tmp_path / "c", [1, 0, 1], n_gt=[4, 0, 9])
     again = _run(tmp_path / "d", [1, 0, 1], n_gt=[4, 2, 9])
-    with pytest.raises(ValueError, match=r"not the same scenes: 1 objects .* \(1, 0, 'obj-1'\): 0 and 2"):
+    with pytest.raises(ValueError, match=r"not the same scenes: 1 of 3 objects .*at most 20%.* \(1, 0, 'obj-1'\): 0 "
+                                         r"and 2"):
         C.compare(C.load_objects(other, "contact_graspnet"), C.load_objects(again, "contact_graspnet"))
     with pytest.raises(KeyError, match=r"no generator 'antipodal'; it has \['contact_graspnet'\]"):
         C.load_objects(ra, "antipodal")
     with pytest.raises(FileNotFoundError, match="no such evaluation records"):
         C.load_objects(tmp_path / "missing", "contact_graspnet")
+
+
+def test_a_dataset_remade_on_another_machine_is_paired(tmp_path, capsys):
+    """1 of 10 objects with another ground-truth count (floating-point rounding of another CPU): paired,
+    with a note; the object graspable in one run only is left out of the graspable rows."""
+    n_gt = [5] * 10
+    remade = [0] + [5] * 9
+    ra = _run(tmp_path / "a", [1] * 10, physics=[1] * 10, n_gt=n_gt)
+    rb = _run(tmp_path / "b", [0] + [1] * 9, physics=[0] + [1] * 9, n_gt=remade)
+    res = C.compare(C.load_objects(ra, "contact_graspnet"), C.load_objects(rb, "contact_graspnet"))
+    assert res["all"]["top1_physics"]["n"] == 10 and res["all"]["top1_physics"]["lost"] == 1
+    assert res["graspable"]["top1_physics"]["n"] == 9 and res["graspable"]["top1_physics"]["lost"] == 0
+    assert C.main([str(ra), str(rb), "--json", str(tmp_path / "c.json")]) == 0
+    assert "note: 1 of 10 objects have other ground-truth grasp counts" in capsys.readouterr().out
+    assert json.loads((tmp_path / "c.json").read_text())["n_gt_differs"] == 1
+    rc = _run(tmp_path / "c", [1] * 10, n_gt=[0, 0, 0] + [5] * 7)  # 3 of 10: another dataset
+    with pytest.raises(SystemExit, match="3 of 10 objects have other ground-truth grasp counts"):
+        C.main([str(ra), str(rc)])
 
 
 def test_command_line(tmp_path, capsys):

@@ -84,6 +84,13 @@ def test_evaluate_cli_writes_summary_and_plots(heldout, tmp_path):
         lo, hi = s["ci95"]["top1_analytic"]
         assert 0.0 <= lo <= s["top1_analytic"] <= hi <= 1.0 and hi > lo
         assert "top1_physics" not in s["ci95"]  # --no-physics: nothing measured, no interval
+        # a perfect ranking of the same proposals is never worse than the generator's own top-1
+        best = s["best_of_proposals"]
+        assert best["all"]["physics"] is None and best["graspable"]["physics"] is None
+        assert s["top1_analytic"] <= best["all"]["analytic"] <= 1.0
+    for o in objects:
+        assert o["best_analytic"] >= o["top1_analytic"] and o["best_physics"] is None
+        assert o["best_analytic"] <= (o["n_grasps"] > 0)
     # the two generators of this run, paired object by object
     from grasping import compare
 
@@ -120,6 +127,31 @@ def test_worker_processes_give_the_records_of_one_process(heldout, tmp_path):
         E.main(["--data", str(data), "--out", str(tmp_path / "e"), "--workers", "0"])
 
 
+def test_ground_truth_row_is_the_ceiling_of_the_scenes(heldout):
+    """The scenes' own ground-truth grasps, checked as a generator's: mostly analytic positives (clear of
+    the scene by construction), at most 10 per object, none for an object without any; physics-checked;
+    the same draw again; refused as a generator's name."""
+    kwargs = {"progress": False, "cache": heldout.parent / "cache", "ground_truth": True}
+    records = E.evaluate({}, heldout, **kwargs)
+    rows = records[E.GROUND_TRUTH]["objects"]
+    assert len(rows) >= 3
+    for o in rows:
+        assert o["n_grasps"] == min(10, o["n_gt"])
+        assert o["best_analytic"] >= o["top1_analytic"]
+        if o["n_gt"] == 0:
+            assert not o["top1_physics"] and not o["best_physics"] and o["top10_analytic"] == 0.0
+    graspable = [o for o in rows if o["n_gt"] > 0]
+    assert np.mean([o["top1_analytic"] for o in graspable]) > 0.8
+    assert len(graspable) >= 2 and any(o["top1_physics"] for o in graspable)
+    assert all(isinstance(o["top1_physics"], bool) for o in rows)
+    s = E.summarize(records)[E.GROUND_TRUTH]
+    assert s["curve"] == [] and s["coverage_all"] is None
+    again = E.evaluate({}, heldout, physics=False, **kwargs)
+    assert [o["top1_analytic"] for o in again[E.GROUND_TRUTH]["objects"]] == [o["top1_analytic"] for o in rows]
+    with pytest.raises(ValueError, match="ground_truth"):
+        E.evaluate({E.GROUND_TRUTH: None}, heldout, **kwargs)
+
+
 def test_refuses_training_data(tmp_path):
     (tmp_path / "dataset.json").write_text(json.dumps({"split": "train"}))
     with pytest.raises(SystemExit):
@@ -152,6 +184,25 @@ def test_graspable_precision_leaves_out_objects_without_a_ground_truth_grasp():
     g = s["graspable"]
     assert g["n_objects"] == 2
     assert g["top1_analytic"] == 0.5 and g["top1_physics"] == 1.0 and g["top10_analytic"] == pytest.approx(0.6)
+    # records written before best_of_proposals existed: no figure rather than a wrong one
+    assert s["best_of_proposals"] == {"all": {"analytic": None, "physics": None},
+                                      "graspable": {"analytic": None, "physics": None}}
+
+
+def test_best_of_proposals_is_the_rate_a_perfect_ranking_reaches():
+    """Four objects: top-1 right; top-1 wrong with a held positive further down; a positive that the
+    physics check drops; no positive at all."""
+    rows = [(True, True, True, True, 200), (False, False, True, True, 40), (False, False, True, False, 0),
+            (False, False, False, False, 9)]
+    objects = [{"top1_analytic": a, "top10_analytic": float(a), "top1_physics": p, "best_analytic": ba,
+                "best_physics": bp, "n_grasps": 10, "n_gt": n} for a, p, ba, bp, n in rows]
+    grasps = [{"scene": 0, "view": 0, "score": 0.5, "segment": 0, "positive": True}]
+    rec = {"g": {"grasps": grasps, "objects": objects,
+                 "coverage": [{"scores": [0.5], "gt_near": [0], "n_gt": 1, "seconds": 0.1}]}}
+    s = E.summarize(rec)["g"]
+    assert s["top1_physics"] == 0.25
+    assert s["best_of_proposals"]["all"] == {"analytic": 0.75, "physics": 0.5}
+    assert s["best_of_proposals"]["graspable"] == {"analytic": pytest.approx(2 / 3), "physics": pytest.approx(2 / 3)}
 
 
 def test_command_line_defaults_match_the_generator():
