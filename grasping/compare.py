@@ -12,7 +12,8 @@ count is reported: the same dataset made on another CPU differs in a few objects
 rounding tips borderline candidates of the annotation (an AMD EPYC's remake of the Intel-made held-out scenes:
 29 of 393 objects, 3 of them with another top-1 outcome for the same network). Per measure:
 
-- top-1 analytic and top-1 physics (per object, success or not): each side's rate with its Wilson 95 %
+- top-1 analytic, top-1 physics and top-1 physics firm (per object, success or not; firm where both runs
+  recorded it): each side's rate with its Wilson 95 %
   interval, the objects B gains and loses against A, and the exact two-sided McNemar p-value (a binomial
   test of the gained against the lost, the only objects that carry information in a paired comparison);
 - top-10 analytic (per object, a fraction): the mean paired difference B - A with a 95 % t-interval.
@@ -34,7 +35,7 @@ import numpy as np
 LEVEL = 0.95
 """Confidence level of every interval."""
 
-BINARY_MEASURES = ("top1_analytic", "top1_physics")
+BINARY_MEASURES = ("top1_analytic", "top1_physics", "top1_physics_firm")
 MAX_GT_MISMATCH = 0.2
 """Largest share of paired objects whose ground-truth counts may differ (another machine's remake of a
 dataset); a new annotation changes nearly every object's count."""
@@ -135,8 +136,8 @@ def compare(objects_a: dict[tuple, dict], objects_b: dict[tuple, dict], names: t
     for group, ks in groups.items():
         rows = {}
         for m in BINARY_MEASURES:
-            kept = [k for k in ks if objects_a[k][m] is not None and objects_b[k][m] is not None]
-            if kept:  # top1_physics is None throughout a run made with --no-physics
+            kept = [k for k in ks if objects_a[k].get(m) is not None and objects_b[k].get(m) is not None]
+            if kept:  # None throughout a run made with --no-physics; firm is absent from older records
                 a = np.array([bool(objects_a[k][m]) for k in kept])
                 b = np.array([bool(objects_b[k][m]) for k in kept])
                 rows[m] = paired_binary(a, b)

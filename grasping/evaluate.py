@@ -12,7 +12,9 @@ grasps per segment. Each predicted grasp gets
   that collides (the paper's criterion is the open gripper; the planner retries fully open the same way).
   The margin covers the width bins' quantisation (a bin stands for widths up to 4 mm either side);
 - for the top-1 grasp of each visible object, the Drake physics check (``grasping.data.physics``, the
-  object alone in the hand; success = hand clear of the scene as above AND still held after the pulls).
+  object alone in the hand; success = hand clear of the scene as above AND still held after the pulls, the
+  paper's "still in the gripper after a shaking motion"; ``top1_physics_firm`` also asks that the object did
+  not move more than 2 cm in the hand).
 
 Outputs in ``--out``: ``summary.json`` (per generator: top-1 / top-10 precision per object by analytic
 label, top-1 physics success, each top-1 rate's Wilson 95 % interval under ``ci95``, coverage, the
@@ -251,17 +253,18 @@ def _object_row(scene: S.Scene, si: int, v: int, k: int, ranked: np.ndarray, X_W
     positives = ranked[lab["positive"][ranked]]
     row["best_analytic"] = bool(len(positives))
     row["best_physics"] = None
+    row["top1_physics_firm"] = None
     if physics and len(ranked):
         i = ranked[0]
-        row["top1_physics"] = _physics(scene, k, X_WG[i], lab, i, cache)
+        row["top1_physics"], row["top1_physics_firm"] = _physics(scene, k, X_WG[i], lab, i, cache)
         if not len(positives):
             row["best_physics"] = False
         elif positives[0] == i:
             row["best_physics"] = row["top1_physics"]
         else:
-            row["best_physics"] = _physics(scene, k, X_WG[positives[0]], lab, positives[0], cache)
+            row["best_physics"] = _physics(scene, k, X_WG[positives[0]], lab, positives[0], cache)[0]
     elif physics:
-        row["top1_physics"] = row["best_physics"] = False
+        row["top1_physics"] = row["top1_physics_firm"] = row["best_physics"] = False
     return row
 
 
@@ -283,15 +286,16 @@ def _ground_truth_rows(rec: dict, scene: S.Scene, geo: SceneGeometry, si: int, v
         rec["objects"].append(_object_row(scene, si, v, k, np.arange(len(ranked_gt)), X_WG, lab, physics, cache))
 
 
-def _physics(scene: S.Scene, k: int, X_WG: np.ndarray, lab: dict, i: int, cache: str | Path) -> bool:
-    """Held in the Drake check, closing from the opening at which the hand was found clear of the scene."""
+def _physics(scene: S.Scene, k: int, X_WG: np.ndarray, lab: dict, i: int, cache: str | Path) -> tuple[bool, bool]:
+    """(held, firm) in the Drake check (``grasping.data.physics``), closing from the opening at which the
+    hand was found clear of the scene; (False, False) where it was not."""
     if not lab["collision_free"][i]:
-        return False
+        return False, False
     from grasping.data import physics
 
     X_OG = np.linalg.inv(scene.X_WO[k]) @ X_WG
-    result = physics.check_grasps(scene.object_ids[k], X_OG[None], np.array([lab["opening"][i]]), cache)
-    return bool(result[0]["held"])
+    result = physics.check_grasps(scene.object_ids[k], X_OG[None], np.array([lab["opening"][i]]), cache)[0]
+    return bool(result["held"]), bool(result["firm"])
 
 
 def _coverage_lists(gt_base: np.ndarray, pred_base: np.ndarray) -> list[int]:
@@ -340,12 +344,14 @@ def summarize(records: dict) -> dict:
             "top1_analytic": float(np.mean([o["top1_analytic"] for o in objs])) if objs else float("nan"),
             "top10_analytic": float(np.mean([o["top10_analytic"] for o in objs])) if objs else float("nan"),
             "top1_physics": float(np.mean(phys)) if phys else None,
+            "top1_physics_firm": _rate_of(objs, "top1_physics_firm"),
             "objects_with_grasps": float(np.mean([o["n_grasps"] > 0 for o in objs])) if objs else float("nan"),
             "graspable": {
                 "n_objects": len(graspable),
                 "top1_analytic": float(np.mean([o["top1_analytic"] for o in graspable])) if graspable else None,
                 "top10_analytic": float(np.mean([o["top10_analytic"] for o in graspable])) if graspable else None,
                 "top1_physics": float(np.mean(graspable_phys)) if graspable_phys else None,
+                "top1_physics_firm": _rate_of(graspable, "top1_physics_firm"),
                 "ci95": _intervals(graspable),
             },
             "best_of_proposals": {"all": _best_of_proposals(objs), "graspable": _best_of_proposals(graspable)},
@@ -357,16 +363,18 @@ def summarize(records: dict) -> dict:
     return out
 
 
+def _rate_of(objs: list[dict], measure: str) -> float | None:
+    """The mean of a per-object outcome; None where a record lacks it or it was not measured."""
+    x = [o.get(measure) for o in objs]
+    return float(np.mean(x)) if x and all(v is not None for v in x) else None
+
+
 def _best_of_proposals(objs: list[dict]) -> dict:
     """The top-1 rates a perfect re-ranking of each object's proposals by analytic label would reach:
     ``analytic``, the objects with at least one positive among their grasps; ``physics``, those whose
     best-scored positive passes the physics check. None where the records predate these keys or the run
     had no physics check."""
-    out = {}
-    for key, m in (("analytic", "best_analytic"), ("physics", "best_physics")):
-        x = [o.get(m) for o in objs]
-        out[key] = float(np.mean(x)) if x and all(v is not None for v in x) else None
-    return out
+    return {"analytic": _rate_of(objs, "best_analytic"), "physics": _rate_of(objs, "best_physics")}
 
 
 def _intervals(objs: list[dict]) -> dict:
@@ -375,8 +383,8 @@ def _intervals(objs: list[dict]) -> dict:
     from grasping.compare import wilson
 
     out = {}
-    for m in ("top1_analytic", "top1_physics"):
-        x = [o[m] for o in objs if o[m] is not None]
+    for m in ("top1_analytic", "top1_physics", "top1_physics_firm"):
+        x = [o[m] for o in objs if o.get(m) is not None]
         if x:
             out[m] = list(wilson(int(sum(x)), len(x)))
     return out
@@ -399,7 +407,8 @@ def plot(summary: dict, out: Path) -> None:
     ax.set_xlim(0, 1)
     ax.set_ylim(0, 1)
     ax.grid(alpha=0.3)
-    ax.legend()
+    if any(s["curve"] for s in summary.values()):
+        ax.legend()
     fig.tight_layout()
     fig.savefig(out / "success_coverage.png", dpi=120)
     plt.close(fig)
@@ -529,7 +538,8 @@ def main(argv: list[str] | None = None) -> int:
     for name, s in summary.items():
         g = s["graspable"]
         print(f"{name}: top-1 analytic {_rate(s, 'top1_analytic')}, top-10 {s['top10_analytic']:.3f}, "
-              f"top-1 physics {_rate(s, 'top1_physics')}, coverage {_fraction(s['coverage_all'])} "
+              f"top-1 physics {_rate(s, 'top1_physics')} (firm {_fraction(s['top1_physics_firm'])}), "
+              f"coverage {_fraction(s['coverage_all'])} "
               f"({s['n_objects']} objects); graspable objects: top-1 analytic {_rate(g, 'top1_analytic')}, "
               f"top-1 physics {_rate(g, 'top1_physics')} ({g['n_objects']} objects)")
         b = s["best_of_proposals"]

@@ -11,8 +11,11 @@ objects, density 400 kg/m^3. Plant gravity is off; the pull is an external force
 centre of mass. SAP, 2 ms step.
 
 Phases: open at ``opening`` (0.1 s), close (0.5 s), then a pull of 1 g along each of +-x_G, +-y_G, +-z_G
-(0.25 s each, in that order, starting with -z_G: out of the hand). Held = the object's centre of mass moved
-less than 2 cm in the hand frame since the end of the closing phase, through all six pulls.
+(0.25 s each, in that order, starting with -z_G: out of the hand). Held = still in the gripper after all six
+pulls (the paper's criterion, "the object is still in the gripper after grasping and a shaking motion"):
+the object touches both fingers at the end of every pull. Firm = held, and its centre of mass moved less
+than ``HOLD_TOLERANCE`` (2 cm) in the hand frame since the end of the closing phase (a stricter measure: an
+object that slides or turns between the pads under a pull is held, not firm).
 """
 
 from __future__ import annotations
@@ -83,6 +86,11 @@ class GraspRig:
     mass: float
     com_O: np.ndarray
     hand_instance: object
+    finger_geometries: tuple  # (left, right): frozensets of the fingers' collision GeometryIds
+
+
+def _geometry_ids(plant, body) -> frozenset:
+    return frozenset(plant.GetCollisionGeometriesForBody(body))
 
 
 def build_rig(obj: ProceduralObject) -> GraspRig:
@@ -140,11 +148,35 @@ def build_rig(obj: ProceduralObject) -> GraspRig:
     plant.Finalize()
     diagram = builder.Build()
     simulator = Simulator(diagram)
-    return GraspRig(simulator, plant, diagram, body, mass, com, hand)
+    fingers = tuple(_geometry_ids(plant, plant.GetBodyByName(name, hand))
+                    for name in ("panda_leftfinger", "panda_rightfinger"))
+    return GraspRig(simulator, plant, diagram, body, mass, com, hand, fingers)
+
+
+def touches_both_fingers(rig: GraspRig, plant_context) -> bool:
+    """Whether the object is in contact with both fingers in this state (hydroelastic or point contact)."""
+    plant = rig.plant
+    results = plant.get_contact_results_output_port().Eval(plant_context)
+    pairs = []
+    for i in range(results.num_hydroelastic_contacts()):
+        surface = results.hydroelastic_contact_info(i).contact_surface()
+        pairs.append((surface.id_M(), surface.id_N()))
+    for i in range(results.num_point_pair_contacts()):
+        info = results.point_pair_contact_info(i)
+        pairs.append((info.point_pair().id_A, info.point_pair().id_B))
+    obj = _geometry_ids(plant, rig.body)
+    touched = set()
+    for a, b in pairs:
+        other = b if a in obj else a if b in obj else None
+        if other is None:
+            continue
+        touched.update(j for j, ids in enumerate(rig.finger_geometries) if other in ids)
+    return touched == {0, 1}
 
 
 def simulate_grasp(rig: GraspRig, X_OG: np.ndarray, opening: float) -> dict:
-    """Run the phases for one grasp; returns {"held": bool, "displacement": m, "final_opening": m}."""
+    """Run the phases for one grasp; returns {"held": bool, "firm": bool, "displacement": the largest of the
+    centre of mass from its place after closing, m, "final_opening": m}."""
     from pydrake.math import RigidTransform
     from pydrake.multibody.math import SpatialForce
     from pydrake.multibody.plant import ExternallyAppliedSpatialForce
@@ -192,14 +224,14 @@ def simulate_grasp(rig: GraspRig, X_OG: np.ndarray, opening: float) -> dict:
         set_pull(d)
         t += 0.25
         sim.AdvanceTo(t)
-        disp = float(np.linalg.norm(_com_W(plant, plant_context, rig) - p0))
-        if disp > HOLD_TOLERANCE:
-            held = False
+        disp = max(disp, float(np.linalg.norm(_com_W(plant, plant_context, rig) - p0)))
+        if not touches_both_fingers(rig, plant_context):
+            held = False  # out of the gripper: gravity is off and nothing brings it back
             break
-    # (no test of the final opening: a 2-3 mm cup wall squeezes the compliant pads to ~1 mm, and an object
-    # that is not gripped leaves the hand within the first pull anyway: 1 g for 0.25 s is 30 cm)
+    # (contact, not the final opening: a 2-3 mm cup wall squeezes the compliant pads to ~1 mm)
     final_opening = float(left.get_translation(plant_context) - right.get_translation(plant_context))
-    return {"held": bool(held), "displacement": disp, "final_opening": final_opening}
+    return {"held": bool(held), "firm": bool(held and disp < HOLD_TOLERANCE), "displacement": disp,
+            "final_opening": final_opening}
 
 
 def _zero_velocity():
@@ -242,7 +274,7 @@ def _agreement_task(args):
     t_build = time.perf_counter()
     res = check_grasps(oid, ann.X[idx].astype(np.float64), ann.openings[idx], cache) if len(idx) else []
     t_sim = time.perf_counter() - t_build
-    return [{"object": oid, "index": int(i), "label": bool(ann.positive[i]), "held": r["held"],
+    return [{"object": oid, "index": int(i), "label": bool(ann.positive[i]), "held": r["held"], "firm": r["firm"],
              "displacement": r["displacement"], "final_opening": r["final_opening"],
              "seconds_per_grasp": t_sim / max(1, len(idx)), "setup_seconds": t_build - t0}
             for i, r in zip(idx, res, strict=True)]
@@ -280,6 +312,8 @@ def summarize_agreement(records: list[dict]) -> dict:
         "agreement": float((lab == held).mean()) if len(lab) else float("nan"),
         "held_given_positive": float(held[lab].mean()) if lab.any() else float("nan"),
         "held_given_negative": float(held[~lab].mean()) if (~lab).any() else float("nan"),
+        "firm_given_positive": float(np.mean([r["firm"] for r, x in zip(records, lab) if x]))
+        if lab.any() and all("firm" in r for r in records) else None,
         "n_positive": int(lab.sum()), "n_negative": int((~lab).sum()),
         "seconds_per_grasp": float(spg.mean()) if len(spg) else float("nan"),
         "friction_label": 0.5, "finger_force_N": FINGER_FORCE,
