@@ -64,7 +64,7 @@ rescorer: $(STAMP)
 
 evaluate: $(STAMP)
 	$(BIN)/python -m grasping.evaluate --checkpoint .cache/grasping/runs/cpu_small/checkpoint_last.pt \
-	  --data .cache/grasping/datasets/heldout --scenes 40 --forward-passes 8 --workers 2 --out out/eval
+	  --data .cache/grasping/datasets/heldout --scenes 40 --forward-passes 8 --workers 2 --ground-truth --out out/eval
 
 ship:
 	mkdir -p models/contact_graspnet
