@@ -192,8 +192,7 @@ def evaluate(generators: dict, data_dir: Path, n_scenes: int | None = None, view
         raise ValueError(f"a generator may not be named {GROUND_TRUTH!r}: that is the ground-truth row's name")
     tasks = [(generators, str(path), si, views_per_scene, physics, seed + si, opening_margin, open_wide_retry,
               str(cache), ground_truth) for si, path in enumerate(files)]
-    names = [*generators, GROUND_TRUTH] if ground_truth else list(generators)
-    records = {name: {"grasps": [], "objects": [], "coverage": []} for name in names}
+    records = _empty_records(generators, ground_truth)
     parts = map_tasks(_evaluate_scene, tasks, executor=executor, workers=workers, ordered=True, address=address)
     for _, part in tqdm(parts, total=len(tasks), desc="scenes", file=sys.stderr, disable=not progress):
         for name, rec in part.items():
@@ -202,11 +201,16 @@ def evaluate(generators: dict, data_dir: Path, n_scenes: int | None = None, view
     return records
 
 
+def _empty_records(generators: dict, ground_truth: bool) -> dict:
+    """{name: {"grasps": [], "objects": [], "coverage": []}} for every generator (and the ground-truth row)."""
+    names = [*generators, GROUND_TRUTH] if ground_truth else list(generators)
+    return {name: {"grasps": [], "objects": [], "coverage": []} for name in names}
+
+
 def _evaluate_scene(task: tuple) -> dict:
     """The records of every generator on one scene file (worker entry point of :func:`evaluate`)."""
     generators, path, si, views_per_scene, physics, seed, opening_margin, open_wide_retry, cache, ground_truth = task
-    names = [*generators, GROUND_TRUTH] if ground_truth else list(generators)
-    records = {name: {"grasps": [], "objects": [], "coverage": []} for name in names}
+    records = _empty_records(generators, ground_truth)
     data = S.load_scene(path)
     scene = S.scene_from_file(data)
     geo = SceneGeometry(scene, cache)
@@ -249,11 +253,9 @@ def _object_row(scene: S.Scene, si: int, v: int, k: int, ranked: np.ndarray, X_W
            "n_gt": int((scene.grasp_object == k).sum()),
            "top1_analytic": bool(lab["positive"][ranked[0]]) if len(ranked) else False,
            "top10_analytic": float(lab["positive"][ranked[:10]].mean()) if len(ranked) else 0.0,
-           "top1_physics": None}
+           "top1_physics": None, "top1_physics_firm": None, "best_physics": None}
     positives = ranked[lab["positive"][ranked]]
     row["best_analytic"] = bool(len(positives))
-    row["best_physics"] = None
-    row["top1_physics_firm"] = None
     if physics and len(ranked):
         i = ranked[0]
         row["top1_physics"], row["top1_physics_firm"] = _physics(scene, k, X_WG[i], lab, i, cache)
@@ -320,8 +322,9 @@ def summarize(records: dict) -> dict:
         scores = np.array([g["score"] for g in grasps])
         positive = np.array([g["positive"] for g in grasps], bool)
         curve = []
-        thresholds = np.unique(np.quantile(scores, np.linspace(0, 1, 21))) if len(scores) else []
-        for thr in thresholds[::-1] if rec["coverage"] else []:  # the ground-truth row has no coverage
+        # (the ground-truth row has no coverage, so no curve)
+        thresholds = np.unique(np.quantile(scores, np.linspace(0, 1, 21))) if len(scores) and rec["coverage"] else []
+        for thr in thresholds[::-1]:
             sel = scores >= thr
             if sel.sum() < min(MIN_CURVE_GRASPS, len(scores)):
                 continue  # a success rate of a handful of grasps is noise, not a point of the curve

@@ -87,6 +87,7 @@ class GraspRig:
     com_O: np.ndarray
     hand_instance: object
     finger_geometries: tuple  # (left, right): frozensets of the fingers' collision GeometryIds
+    object_geometries: frozenset  # the object's collision GeometryIds
 
 
 def _geometry_ids(plant, body) -> frozenset:
@@ -150,13 +151,12 @@ def build_rig(obj: ProceduralObject) -> GraspRig:
     simulator = Simulator(diagram)
     fingers = tuple(_geometry_ids(plant, plant.GetBodyByName(name, hand))
                     for name in ("panda_leftfinger", "panda_rightfinger"))
-    return GraspRig(simulator, plant, diagram, body, mass, com, hand, fingers)
+    return GraspRig(simulator, plant, diagram, body, mass, com, hand, fingers, _geometry_ids(plant, body))
 
 
 def touches_both_fingers(rig: GraspRig, plant_context) -> bool:
     """Whether the object is in contact with both fingers in this state (hydroelastic or point contact)."""
-    plant = rig.plant
-    results = plant.get_contact_results_output_port().Eval(plant_context)
+    results = rig.plant.get_contact_results_output_port().Eval(plant_context)
     pairs = []
     for i in range(results.num_hydroelastic_contacts()):
         surface = results.hydroelastic_contact_info(i).contact_surface()
@@ -164,7 +164,7 @@ def touches_both_fingers(rig: GraspRig, plant_context) -> bool:
     for i in range(results.num_point_pair_contacts()):
         info = results.point_pair_contact_info(i)
         pairs.append((info.point_pair().id_A, info.point_pair().id_B))
-    obj = _geometry_ids(plant, rig.body)
+    obj = rig.object_geometries
     touched = set()
     for a, b in pairs:
         other = b if a in obj else a if b in obj else None
