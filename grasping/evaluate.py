@@ -172,7 +172,7 @@ def load_generators(checkpoint: str | None, device: str = "cpu", baseline: bool 
 
 def evaluate(generators: dict, data_dir: Path, n_scenes: int | None = None, views_per_scene: int = 1,
              physics: bool = True, seed: int = 0, progress: bool = True,
-             opening_margin: float = gripper.COMMAND_MARGIN, open_wide_retry: bool = True,
+             opening_margin: float = gripper.COMMAND_MARGIN, open_wide_retry: bool | dict = True,
              cache: str | Path = S.DEFAULT_CACHE, executor: str = "serial", workers: int = 1,
              address: str | None = None, ground_truth: bool = False) -> dict:
     """Run every generator on the scenes; returns per-generator raw records (and, with ``ground_truth``,
@@ -180,7 +180,8 @@ def evaluate(generators: dict, data_dir: Path, n_scenes: int | None = None, view
 
     With ``workers`` > 1 (``executor`` local or ray, :mod:`grasping.parallel`) the scenes run in worker
     processes, each with its own copy of the generators (torch on one thread); the records are merged in
-    scene order and do not depend on the worker count (scene i's seed is ``seed + i``)."""
+    scene order and do not depend on the worker count (scene i's seed is ``seed + i``). ``open_wide_retry``
+    is one setting for every row or {row name: setting} (rows not named retry)."""
     from tqdm import tqdm
 
     from grasping.parallel import map_tasks
@@ -225,7 +226,8 @@ def _evaluate_scene(task: tuple) -> dict:
             g = gen.predict(pts, segments=segs, seed=seed, up_C=up_in_camera(X_WC[:3, :3]))
             dt = time.perf_counter() - t0
             X_WG = np.einsum("ij,njk->nik", X_WC, g.X) if len(g) else np.zeros((0, 4, 4))
-            lab = scene_labels(geo, X_WG, g.widths, margin=opening_margin, open_wide_retry=open_wide_retry)
+            retry = open_wide_retry.get(name, True) if isinstance(open_wide_retry, dict) else open_wide_retry
+            lab = scene_labels(geo, X_WG, g.widths, margin=opening_margin, open_wide_retry=retry)
             rec = records[name]
             for i in range(len(g)):
                 rec["grasps"].append({"scene": si, "view": v, "score": float(g.scores[i]),
@@ -237,23 +239,30 @@ def _evaluate_scene(task: tuple) -> dict:
             for k in visible:
                 mine = np.flatnonzero(g.segment_ids == k)
                 mine = mine[np.argsort(-g.scores[mine], kind="stable")]
-                rec["objects"].append(_object_row(scene, si, v, k, mine, X_WG, lab, physics, cache))
+                rec["objects"].append(_object_row(scene, si, v, k, mine, X_WG, g.widths, lab, physics,
+                                                  opening_margin, cache))
         if ground_truth:
+            retry = open_wide_retry.get(GROUND_TRUTH, True) if isinstance(open_wide_retry, dict) else open_wide_retry
             _ground_truth_rows(records[GROUND_TRUTH], scene, geo, si, v, visible, physics, seed, opening_margin,
-                               open_wide_retry, cache)
+                               retry, cache)
     return records
 
 
-def _object_row(scene: S.Scene, si: int, v: int, k: int, ranked: np.ndarray, X_WG: np.ndarray, lab: dict,
-                physics: bool, cache: str | Path) -> dict:
-    """The record of visible object k from its grasps ``ranked`` (indices into X_WG and the labels ``lab``,
-    best first): top-1 / top-10 analytic, top-1 physics, and the best of these proposals (the best-ranked
-    analytic positive, physics-checked)."""
+def _object_row(scene: S.Scene, si: int, v: int, k: int, ranked: np.ndarray, X_WG: np.ndarray, widths: np.ndarray,
+                lab: dict, physics: bool, margin: float, cache: str | Path) -> dict:
+    """The record of visible object k from its grasps ``ranked`` (indices into X_WG, ``widths`` and the labels
+    ``lab``, best first): top-1 / top-10 analytic, top-1 physics, the best of these proposals (the best-ranked
+    analytic positive, physics-checked), the top-1's contact width and whether its hand clears the scene at
+    the commanded opening (width + ``margin``), before any fully-open retry."""
     row = {"scene": si, "view": v, "object": scene.object_ids[k], "n_grasps": len(ranked),
            "n_gt": int((scene.grasp_object == k).sum()),
            "top1_analytic": bool(lab["positive"][ranked[0]]) if len(ranked) else False,
            "top10_analytic": float(lab["positive"][ranked[:10]].mean()) if len(ranked) else 0.0,
-           "top1_physics": None, "top1_physics_firm": None, "best_physics": None}
+           "top1_physics": None, "top1_physics_firm": None, "best_physics": None,
+           "top1_width": float(widths[ranked[0]]) if len(ranked) else None,
+           "top1_clear_at_command": bool(lab["collision_free"][ranked[0]] and lab["opening"][ranked[0]]
+                                         <= min(widths[ranked[0]] + margin, gripper.MAX_OPENING) + 1e-9)
+           if len(ranked) else None}
     positives = ranked[lab["positive"][ranked]]
     row["best_analytic"] = bool(len(positives))
     if physics and len(ranked):
@@ -285,7 +294,8 @@ def _ground_truth_rows(rec: dict, scene: S.Scene, geo: SceneGeometry, si: int, v
         for i in range(len(ranked_gt)):
             rec["grasps"].append({"scene": si, "view": v, "score": 1.0, "segment": k,
                                   "positive": bool(lab["positive"][i])})
-        rec["objects"].append(_object_row(scene, si, v, k, np.arange(len(ranked_gt)), X_WG, lab, physics, cache))
+        rec["objects"].append(_object_row(scene, si, v, k, np.arange(len(ranked_gt)), X_WG, widths, lab, physics,
+                                          opening_margin, cache))
 
 
 def _physics(scene: S.Scene, k: int, X_WG: np.ndarray, lab: dict, i: int, cache: str | Path) -> tuple[bool, bool]:

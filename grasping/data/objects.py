@@ -168,7 +168,8 @@ def import_mesh(path: str | Path, mesh_dir: str | Path, scale: float = 1.0, name
 
     Vertices are multiplied by ``scale`` (0.001 for a file in millimetres). Each connected component becomes
     a part and must be closed after merging duplicate vertices (the annotation's inside tests need closed
-    surfaces); the longest side must lie in MESH_EXTENT_RANGE. The object is turned onto its most probable
+    surfaces; components of fewer than 4 triangles, which bound nothing, are dropped); the longest side must
+    lie in MESH_EXTENT_RANGE. The object is turned onto its most probable
     resting face and placed as in frame O (bottom at z = 0, bounding box centred on the z axis).
     """
     path = Path(path)
@@ -188,6 +189,8 @@ def import_mesh(path: str | Path, mesh_dir: str | Path, scale: float = 1.0, name
     mesh = trimesh.Trimesh(np.asarray(mesh.vertices, dtype=np.float64) * scale, mesh.faces, process=True)
     parts = []
     for k, part in enumerate(mesh.split(only_watertight=False)):
+        if len(part.faces) < 4:
+            continue  # stray slivers of a scan (a pair of coincident triangles): no surface to grasp
         part = _clean(part)
         if not part.is_watertight:
             raise ValueError(f"{path}: connected component {k} is not closed ({len(part.faces)} faces; every edge "
@@ -195,6 +198,8 @@ def import_mesh(path: str | Path, mesh_dir: str | Path, scale: float = 1.0, name
         if part.volume <= 0:
             raise ValueError(f"{path}: connected component {k} has no volume")
         parts.append(part)
+    if not parts:
+        raise ValueError(f"{path}: no connected component of 4 or more triangles")
     ext = float(np.ptp(mesh.vertices, axis=0).max())
     lo, hi = MESH_EXTENT_RANGE
     if not lo <= ext <= hi:

@@ -184,9 +184,11 @@ def table_collision(X_WG: np.ndarray, openings: np.ndarray, table_z: float = 0.0
     return z.reshape(len(X_WG), -1).min(axis=1) < table_z + margin
 
 
-def scene_triangles(scene: Scene, cache: str | Path = DEFAULT_CACHE) -> tuple[np.ndarray, np.ndarray]:
-    """Triangles (F, 3, 3) in W of the table top and the objects, labels (F,) 0 table, k + 1 object k."""
-    h = TABLE_SIZE / 2
+def scene_triangles(scene: Scene, cache: str | Path = DEFAULT_CACHE, table_size: float = TABLE_SIZE
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Triangles (F, 3, 3) in W of the table top (a square of edge ``table_size``, m) and the objects, labels
+    (F,) 0 table, k + 1 object k."""
+    h = table_size / 2
     tris = [np.array([[[-h, -h, 0], [h, -h, 0], [h, h, 0]], [[-h, -h, 0], [h, h, 0], [-h, h, 0]]])]
     labels = [np.zeros(2, dtype=np.int64)]
     for k, (oid, X) in enumerate(zip(scene.object_ids, scene.X_WO, strict=True)):
@@ -216,32 +218,41 @@ def make_scene_file(path: Path, pool: list[str], seed_key: tuple[int, ...], n_vi
     scene = sample_scene(pool, rng, cache)
     tris = scene_triangles(scene, cache)
     centre = np.r_[rng.normal(0, 0.05, 2), 0.0]
-    views = {"points": [], "segments": [], "X_WC": [], "pos_index": [], "pos_X": [], "pos_width": []}
-    offsets = [0]
+    views = []
     for _ in range(n_views):
         X_WC = render.sample_view(rng, centre)
         pts, seg = render_view(scene, X_WC, rng, triangles=tris)
         sel = rng.choice(len(pts), n_store, replace=len(pts) < n_store)
         pts, seg = pts[sel], seg[sel]
         positive, X_CG, widths = lab.view_labels(pts, X_WC, scene.X_WG, scene.widths, scene.contacts_W)
-        idx = np.flatnonzero(positive)
-        views["points"].append(pts.astype(np.float32))
-        views["segments"].append(seg.astype(np.int16))
-        views["X_WC"].append(X_WC)
-        views["pos_index"].append(idx.astype(np.int32))
-        views["pos_X"].append(X_CG[idx, :3, :].astype(np.float32))
-        views["pos_width"].append(widths[idx].astype(np.float32))
-        offsets.append(offsets[-1] + len(idx))
-    data = {k: (np.concatenate(v) if k.startswith("pos_") else np.stack(v)) for k, v in views.items()}
+        views.append((pts, seg, X_WC, np.flatnonzero(positive), X_CG, widths))
+    offsets = write_scene_file(path, scene, views)
+    return {"scene": path.name, "objects": len(scene.object_ids), "grasps": len(scene.X_WG),
+            "positive_fraction": float(offsets[-1] / (n_views * n_store)), "seconds": time.perf_counter() - t0}
+
+
+def write_scene_file(path: Path, scene: Scene, views: list[tuple]) -> np.ndarray:
+    """Write a scene file (module docstring) atomically from the scene and its views, each (points (N, 3) in C,
+    segments (N,), X_WC, indices of the positive points, label grasps X_CG (N, 4, 4), widths (N,)). Views of
+    fewer points than the largest are padded with NaN points of segment 0 (the table), which every reader
+    drops as non-finite. Returns pos_offsets."""
+    offsets = np.cumsum([0] + [len(v[3]) for v in views]).astype(np.int64)
+    n = max(len(v[0]) for v in views)
+    data = {"points": np.stack([np.pad(v[0].astype(np.float32), ((0, n - len(v[0])), (0, 0)),
+                                       constant_values=np.nan) for v in views]),
+            "segments": np.stack([np.pad(v[1].astype(np.int16), (0, n - len(v[1]))) for v in views]),
+            "X_WC": np.stack([v[2] for v in views]),
+            "pos_index": np.concatenate([v[3].astype(np.int32) for v in views]),
+            "pos_X": np.concatenate([v[4][v[3], :3, :].astype(np.float32) for v in views]),
+            "pos_width": np.concatenate([v[5][v[3]].astype(np.float32) for v in views])}
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.stem + ".tmp.npz")
-    np.savez(tmp, version=SCENE_VERSION, pos_offsets=np.array(offsets, dtype=np.int64),
+    np.savez(tmp, version=SCENE_VERSION, pos_offsets=offsets,
              object_ids=np.array(scene.object_ids), X_WO=scene.X_WO, grasp_X_WG=scene.X_WG.astype(np.float32),
              grasp_widths=scene.widths.astype(np.float32), grasp_openings=scene.openings.astype(np.float32),
              grasp_contacts_W=scene.contacts_W.astype(np.float32), grasp_object=scene.grasp_object, **data)
     tmp.replace(path)
-    return {"scene": path.name, "objects": len(scene.object_ids), "grasps": len(scene.X_WG),
-            "positive_fraction": float(offsets[-1] / (n_views * n_store)), "seconds": time.perf_counter() - t0}
+    return offsets
 
 
 def load_scene(path: str | Path) -> dict:

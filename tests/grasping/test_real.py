@@ -1,0 +1,111 @@
+"""Real-object evaluation: the split file, the tripod views, the datasets and the evaluation's outputs."""
+
+import json
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from grasping.data import real
+from grasping.data import scenes as S
+
+
+def test_split_covers_every_household_object_once_and_every_category_in_each_split():
+    split = real.load_split()
+    on_disk = {p.name for p in real.OBJECTS_DIR.iterdir() if (p / "visual.obj").is_file()}
+    assert set(split) == on_disk
+    test, tune = real.object_names("test"), real.object_names("tune")
+    assert len(test) >= 12 and len(tune) >= 12 and not set(test) & set(tune)
+    for name in ("test", "tune"):
+        cats = Counter(r["category"] for r in split.values() if r["split"] == name)
+        assert {"box", "can", "fruit", "bowl_mug", "thin_tool"} <= set(cats), (name, cats)
+
+
+def test_split_file_errors_name_the_line(tmp_path):
+    bad = tmp_path / "split.csv"
+    bad.write_text("name,split,category\nmug,train,bowl_mug\n")
+    with pytest.raises(ValueError, match=r"split.csv:2: split 'train'"):
+        real.load_split(bad)
+    with pytest.raises(ValueError, match="split must be one of"):
+        real.object_names("val")
+
+
+def test_tripod_views_are_within_the_stated_distance_and_elevation():
+    rng = np.random.default_rng(0)
+    target = np.array([0.02, -0.01, 0.04])
+    for _ in range(200):
+        X_WC = real.tripod_view(rng, target)
+        eye = X_WC[:3, 3]
+        d = eye - target
+        assert real.TRIPOD_DISTANCE[0] - real.AIM_JITTER <= np.linalg.norm(d) <= real.TRIPOD_DISTANCE[1] + 0.05
+        el = np.degrees(np.arcsin(d[2] / np.linalg.norm(d)))
+        assert real.TRIPOD_ELEVATION_DEG[0] - 3 <= el <= real.TRIPOD_ELEVATION_DEG[1] + 3
+        # the optical axis (z_C) points at the aim point, within the jitter of the target
+        ray = X_WC[:3, 2]
+        miss = np.linalg.norm(np.cross(target - eye, ray))
+        assert miss <= np.sqrt(2) * real.AIM_JITTER + 1e-9
+
+
+@pytest.fixture(scope="module")
+def lemon_cache(tmp_path_factory):
+    cache = tmp_path_factory.mktemp("real_cache")
+    real.prepare(cache, names=["lemon"])
+    return cache
+
+
+def test_single_object_view_is_a_full_frame_with_the_object_and_its_ground_truth(lemon_cache, tmp_path):
+    out = tmp_path / "s.npz"
+    summary = real.make_real_scene(out, "single", ["mesh-lemon"], 0, 2, 0, str(lemon_cache))
+    assert summary["objects"] == ["lemon"] and summary["grasps"] > 50
+    data = S.load_scene(out)
+    for v in range(2):
+        finite = np.isfinite(data["points"][v]).all(1)
+        assert finite.sum() > 150_000                       # the table fills most of the 640 x 480 frame
+        on_lemon = (data["segments"][v] == 1) & finite
+        assert 300 < on_lemon.sum() < 20_000
+        depth = data["points"][v][finite, 2]
+        assert depth.min() > 0.3 and np.median(depth) < 1.6
+    assert len(data["pos_index"]) > 0                       # labelled contact points on the lemon
+    assert np.isin(data["segments"][np.repeat(np.arange(2), np.diff(data["pos_offsets"])), data["pos_index"]],
+                   [1]).all()
+
+
+def test_datasets_resume_and_refuse_another_setting(lemon_cache, tmp_path, monkeypatch):
+    monkeypatch.setattr(real, "object_ids", lambda split: ["mesh-lemon"])
+    out = tmp_path / "d"
+    real.generate(out, "tune", "single", 1, 1, cache=lemon_cache)
+    first = (out / "scene_000000.npz").stat().st_mtime_ns
+    real.generate(out, "tune", "single", 1, 1, cache=lemon_cache)
+    assert (out / "scene_000000.npz").stat().st_mtime_ns == first
+    with pytest.raises(ValueError, match="n_views is 1, not 2"):
+        real.generate(out, "tune", "single", 1, 2, cache=lemon_cache)
+
+
+def test_evaluate_real_writes_rows_paired_with_the_baseline(lemon_cache, tmp_path, monkeypatch):
+    from grasping import evaluate_real as ER
+    from grasping.antipodal import AntipodalGenerator
+    from grasping.contact_graspnet.inference import ContactGraspNetGenerator
+
+    monkeypatch.setattr(real, "object_ids", lambda split: ["mesh-lemon"])
+    monkeypatch.setattr(real, "object_names", lambda split: ["lemon"])
+    gens = {"network_alone": ContactGraspNetGenerator.from_checkpoint(forward_passes=1, refine_widths=False,
+                                                                      cloud_check=False, top_down_weight=0.0,
+                                                                      reorient=0.0, level=0.0, seat_depth=0.0,
+                                                                      keep_best=0),
+            "antipodal": AntipodalGenerator()}
+    res = ER.run("tune", None, tmp_path / "out", views=2, kinds=("single",), data_root=tmp_path / "data",
+                 cache=lemon_cache, generators=gens, physics=False)
+    rows = res["datasets"]["single"]["rows"]
+    assert set(rows) == {"network_alone", "antipodal", "ground_truth"}
+    for name in ("network_alone", "antipodal"):
+        assert res[name]["n_views"] == 2 and res[name]["clutter"] is None
+        assert 0.0 <= res[name]["top1_analytic"] <= 1.0
+    assert 0.0 <= res["network_alone"]["p_vs_antipodal"] <= 1.0
+    assert res["antipodal"]["p_vs_antipodal"] is None
+    assert res["datasets"]["single"]["per_object"]["lemon"]["antipodal"][1] == 2
+    written = json.loads((tmp_path / "out" / "tune" / "evaluation_real.json").read_text())
+    assert written["network_alone"]["n_views"] == 2
+    report = (tmp_path / "out" / "tune" / "report.md").read_text()
+    assert "| lemon |" in report and "network_alone" in report
+    assert Path(tmp_path / "out" / "tune" / "single" / "success_coverage.png").is_file()
