@@ -41,11 +41,14 @@ SPLITS = ("tune", "test")
 KINDS = {"single": 1, "clutter": 2}
 REAL_TABLE_SIZE = 1.6
 """Edge (m) of the table of the real-object views: large enough to fill a tripod camera's frame."""
+REAL_TABLE_TILES = 32
+"""The table as 32 x 32 squares of 5 cm: the camera stands above it, and the renderer drops a triangle with
+a corner behind the camera."""
 TRIPOD_DISTANCE = (0.6, 1.2)
 TRIPOD_ELEVATION_DEG = (20.0, 65.0)
 AIM_JITTER = 0.03
 CLUTTER_OBJECTS = (5, 8)
-REAL_DATASET_VERSION = 1
+REAL_DATASET_VERSION = 2  # 2: the table in tiles (1 lost it in views from above it)
 
 
 def load_split(path: str | Path = SPLIT_FILE) -> dict[str, dict]:
@@ -136,7 +139,7 @@ def make_real_scene(path: Path, kind: str, pool: list[str], index: int, n_views:
         scene = _single_scene(pool[index % len(pool)], rng, cache)
     else:
         scene = S.sample_scene(pool, rng, cache, n_objects=CLUTTER_OBJECTS)
-    tris = S.scene_triangles(scene, cache, table_size=REAL_TABLE_SIZE)
+    tris = S.scene_triangles(scene, cache, table_size=REAL_TABLE_SIZE, table_tiles=REAL_TABLE_TILES)
     centres = [S._object_data(o, cache)[0].mesh.vertices.mean(0) @ X[:3, :3].T + X[:3, 3]
                for o, X in zip(scene.object_ids, scene.X_WO, strict=True)]
     target = centres[0] if kind == "single" else np.r_[np.mean(centres, axis=0)[:2], 0.0]

@@ -184,13 +184,20 @@ def table_collision(X_WG: np.ndarray, openings: np.ndarray, table_z: float = 0.0
     return z.reshape(len(X_WG), -1).min(axis=1) < table_z + margin
 
 
-def scene_triangles(scene: Scene, cache: str | Path = DEFAULT_CACHE, table_size: float = TABLE_SIZE
-                    ) -> tuple[np.ndarray, np.ndarray]:
-    """Triangles (F, 3, 3) in W of the table top (a square of edge ``table_size``, m) and the objects, labels
-    (F,) 0 table, k + 1 object k."""
-    h = table_size / 2
-    tris = [np.array([[[-h, -h, 0], [h, -h, 0], [h, h, 0]], [[-h, -h, 0], [h, h, 0], [-h, h, 0]]])]
-    labels = [np.zeros(2, dtype=np.int64)]
+def scene_triangles(scene: Scene, cache: str | Path = DEFAULT_CACHE, table_size: float = TABLE_SIZE,
+                    table_tiles: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Triangles (F, 3, 3) in W of the table top (a square of edge ``table_size``, m, made of table_tiles^2
+    squares) and the objects, labels (F,) 0 table, k + 1 object k. The renderer drops a triangle with a
+    corner behind the camera, so a table that reaches behind a camera needs small tiles."""
+    edges = np.linspace(-table_size / 2, table_size / 2, table_tiles + 1)
+    x0, y0 = (a.reshape(-1) for a in np.meshgrid(edges[:-1], edges[:-1]))
+    x1, y1 = x0 + (edges[1] - edges[0]), y0 + (edges[1] - edges[0])
+    zero = np.zeros_like(x0)
+    corners = [np.stack([x, y, zero], axis=1) for x, y in ((x0, y0), (x1, y0), (x1, y1), (x0, y1))]
+    table = np.concatenate([np.stack([corners[0], corners[1], corners[2]], axis=1),
+                            np.stack([corners[0], corners[2], corners[3]], axis=1)])
+    tris = [table]
+    labels = [np.zeros(len(table), dtype=np.int64)]
     for k, (oid, X) in enumerate(zip(scene.object_ids, scene.X_WO, strict=True)):
         t = _object_data(oid, cache)[0].mesh.triangles
         tris.append(t @ X[:3, :3].T + X[:3, 3])

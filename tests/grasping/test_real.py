@@ -109,3 +109,16 @@ def test_evaluate_real_writes_rows_paired_with_the_baseline(lemon_cache, tmp_pat
     report = (tmp_path / "out" / "tune" / "report.md").read_text()
     assert "| lemon |" in report and "network_alone" in report
     assert Path(tmp_path / "out" / "tune" / "single" / "success_coverage.png").is_file()
+
+
+def test_table_in_tiles_fills_the_frame_of_a_camera_standing_over_it():
+    from grasping.data import render
+
+    empty = S.Scene([], np.zeros((0, 4, 4)), np.zeros((0, 4, 4)), np.zeros(0), np.zeros(0), np.zeros((0, 2, 3)),
+                    np.zeros(0, int))
+    X_WC = render.look_at([-0.5, -0.5, 0.4], [0.0, 0.0, 0.0])
+    rng = np.random.default_rng(0)
+    whole = S.scene_triangles(empty, table_size=real.REAL_TABLE_SIZE)
+    tiled = S.scene_triangles(empty, table_size=real.REAL_TABLE_SIZE, table_tiles=real.REAL_TABLE_TILES)
+    assert len(S.render_view(empty, X_WC, rng, triangles=whole)[0]) == 0   # a corner behind the camera
+    assert len(S.render_view(empty, X_WC, rng, triangles=tiled)[0]) > 0.75 * 640 * 480
