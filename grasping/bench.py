@@ -76,7 +76,7 @@ def time_stages(generator: ContactGraspNetGenerator, points_C: np.ndarray, runs:
                 return out, X, widths, torch.sigmoid(out.score_logits)
 
             (out, X, widths, scores), t_heads = clock(heads)
-            grasps, idx = generator.run_network(sample, seed=0)
+            grasps, idx, _ = generator.run_network(sample, seed=0)
             selected, t_select = clock(lambda: generator.select(
                 generator.candidates(grasps, np.full(len(idx), -1), False, "C"), -1))
             _, t_checks = clock(lambda: check_grasps(

@@ -37,7 +37,7 @@ import numpy as np
 import torch
 
 from grasping import gripper
-from grasping.cloud import checked_cloud, unit_vector
+from grasping.cloud import checked_cloud, unit_vector, voxel_downsample
 from grasping.contact_graspnet import ops
 from grasping.contact_graspnet import representation as rep
 from grasping.contact_graspnet.model import ContactGraspNet
@@ -45,7 +45,9 @@ from grasping.refine import refine_widths, seat_grasps
 from grasping.types import GraspSet
 from grasping.verify import check_grasps
 
-
+CHECK_REACH = 0.15
+"""With local regions, the cloud beyond each region's cube is kept this far (m) for the checks of its grasps
+(a hand reaches about 0.12 m from its pad centre)."""
 CHECK_PENALTY = 0.3
 """Factor on the score of a selected grasp per cloud check it fails (clear of the cloud, friction cone)."""
 
@@ -58,6 +60,17 @@ class ContactGraspNetGenerator:
     degree), float32 elsewhere.
 
     ``region_edge``: (min, max) edge of the local-region cube (the paper's 0.3, 0.6 m).
+
+    ``local_regions``: where segments >= 0 are given, run the network on each segment's local region (the
+    paper's cube, :func:`region_cube`) instead of the whole cloud; every later step sees only the cloud
+    within ``CHECK_REACH`` of those cubes. ``predict(local_regions=...)`` overrides it per call.
+
+    ``width_quantile``: None reads each grasp's width off its most confident width bin (the paper); a value
+    in (0, 1) reads the upper quantile of the width bins' belief (:func:`representation.widths_from_logits`).
+
+    ``voxel`` (m): the steps after the network (width refinement, seating, cloud check, re-scorer) read the
+    cloud (after any local-region crop) reduced to the centroid of each occupied voxel per segment, so that
+    their cost is bounded by the surface in view, not by the camera's resolution; 0 keeps every point.
 
     ``forward_passes`` (the public release's option of the same name): the network runs on that many
     independent resamplings of the cloud in one batch and the raw predictions are pooled before selection,
@@ -111,7 +124,8 @@ class ContactGraspNetGenerator:
                  cloud_check: bool = True, top_down_weight: float = 2.0,
                  reorient: float = float(np.radians(60.0)), keep_best: int = 20, seat_depth: float = 0.015,
                  level: float = float(np.radians(30.0)), shadow_depth: float = 0.04, own_shadow_depth: float = 0.01,
-                 rescorer=None):
+                 rescorer=None, local_regions: bool = False, voxel: float = 0.0,
+                 width_quantile: float | None = None):
         if not 0.0 <= fallback_threshold <= score_threshold <= 1.0:
             raise ValueError("need 0 <= fallback_threshold <= score_threshold <= 1, got "
                              f"{fallback_threshold} and {score_threshold}")
@@ -133,6 +147,10 @@ class ContactGraspNetGenerator:
         if not (0 <= shadow_depth <= 0.2 and 0 <= own_shadow_depth <= 0.2):
             raise ValueError(f"shadow_depth and own_shadow_depth must be in [0, 0.2] m, got {shadow_depth} and "
                              f"{own_shadow_depth}")
+        if width_quantile is not None and not 0 < width_quantile < 1:
+            raise ValueError(f"width_quantile must be None or in (0, 1), got {width_quantile}")
+        if not 0 <= voxel <= 0.02:
+            raise ValueError(f"voxel must be in [0, 0.02] m, got {voxel}")
         if precision not in ("auto", "float32", "bfloat16"):
             raise ValueError(f"precision must be 'auto', 'float32' or 'bfloat16', got {precision!r}")
         self.device = torch.device(device)
@@ -159,6 +177,9 @@ class ContactGraspNetGenerator:
         if rescorer is not None and not callable(getattr(rescorer, "rescore", None)):
             raise ValueError(f"rescorer must be a grasping.rescore.GraspRescorer or None, got {type(rescorer).__name__}")
         self.rescorer = rescorer
+        self.local_regions = bool(local_regions)
+        self.voxel = float(voxel)
+        self.width_quantile = None if width_quantile is None else float(width_quantile)
 
     @classmethod
     def from_checkpoint(cls, path: str | Path | None = None, device: str | torch.device = "cpu",
@@ -166,38 +187,49 @@ class ContactGraspNetGenerator:
         """A generator around ``ContactGraspNet.from_checkpoint(path)`` (None: the shipped default)."""
         return cls(ContactGraspNet.from_checkpoint(path, map_location=device), device, **kwargs)
 
-    def predict(self, points_C: np.ndarray, segments: np.ndarray | None = None, local_regions: bool = False,
+    def predict(self, points_C: np.ndarray, segments: np.ndarray | None = None, local_regions: bool | None = None,
                 seed: int = 0, frame: str = "C", up_C: np.ndarray | None = None) -> GraspSet:
         """Grasps X_CG for a cloud ``points_C`` (N, 3) in metres; ``segments`` (N,) integer ids: grasps are made
         for ids >= 0; ids <= -2 are objects not to grasp, whose hidden space the cloud check still counts;
         -1 = none (table, background).
 
         Non-finite points are ignored; a cloud with fewer than ``min_points`` finite points gives an empty
-        set. ``local_regions`` (needs segments) runs the network once per segment on its local region.
+        set. ``local_regions`` (None: the generator's setting) runs the network on each segment's local region
+        (all regions in one batch); it needs segments, and without segments >= 0 the whole cloud is used.
         ``up_C`` (3,): the upward direction (against gravity) in C, for the top-down preference; None
         leaves it out. The result is sorted by score, highest first.
         """
         up = None if up_C is None else unit_vector(up_C, "up_C")
         points, segs = checked_cloud(points_C, segments)
+        local = self.local_regions if local_regions is None else bool(local_regions)
         if local_regions and segs is None:
             raise ValueError("local_regions=True needs per-point segments")
+        local = local and segs is not None and bool((segs >= 0).any())
+        if local:
+            # One cheap pass over the cloud: the targets' cubes for the network, grown by CHECK_REACH for the
+            # checks; whatever lies beyond them never reaches a later step.
+            targets = [int(s) for s in np.unique(segs[segs >= 0])]
+            cubes = [region_cube(points[segs == s], self.region_edge) for s in targets]
+            near = np.zeros(len(points), bool)
+            for centre, half in cubes:
+                near |= np.all(np.abs(points - centre) <= half + CHECK_REACH, axis=1)
+            points, segs = points[near], segs[near]
         if len(points) < self.min_points:
             return GraspSet.empty(frame)
-        if segs is None:
-            grasps, idx = self.run_network(points, seed)
-            raw = [self.candidates(grasps, np.full(len(idx), -1), False, frame)]
-        elif not local_regions:
-            grasps, idx = self.run_network(points, seed)
-            raw = [self.candidates(grasps, segs[idx], True, frame)]
+        if segs is None or not local:
+            grasps, idx, _ = self.run_network(points, seed)
+            on = np.full(len(idx), -1) if segs is None else segs[idx]
+            raw = [self.candidates(grasps, on, segs is not None, frame)]
         else:
-            raw = []
-            for s in np.unique(segs[segs >= 0]):
-                region = np.flatnonzero(local_region_mask(points, points[segs == s], self.region_edge))
-                if len(region) < self.min_points:
-                    continue
-                grasps, idx = self.run_network(points[region], seed + int(s))
-                on = segs[region][idx]
-                raw.append(self.candidates(grasps, np.where(on == s, s, -1), True, frame))
+            regions = [np.flatnonzero(np.all(np.abs(points - centre) <= half, axis=1)) for centre, half in cubes]
+            keep = [k for k, r in enumerate(regions) if len(r) >= self.min_points]
+            if not keep:
+                return GraspSet.empty(frame)
+            grasps, idx, region = self.run_network(points, seed, [regions[k] for k in keep])
+            own = np.array([targets[k] for k in keep])[region]
+            raw = [self.candidates(grasps, np.where(segs[idx] == own, own, -1), True, frame)]
+        if self.voxel > 0:  # the network sampled the points as seen; the steps after it read a voxel grid
+            points, segs = _voxelised(points, segs, self.voxel)
         raw = [r for r in raw if len(r)]
         if not raw:
             return GraspSet.empty(frame)
@@ -223,17 +255,25 @@ class ContactGraspNetGenerator:
             grasps = self.rescorer.rescore(grasps, points, segs, up)
         return grasps.sorted_by_score()
 
-    def run_network(self, points: np.ndarray, seed: int) -> tuple[GraspSet, np.ndarray]:
-        """All raw predictions (M per forward pass) for finite ``points`` (N, 3), and each contact's index into
-        ``points``."""
+    def run_network(self, points: np.ndarray, seed: int, regions: list[np.ndarray] | None = None
+                    ) -> tuple[GraspSet, np.ndarray, np.ndarray]:
+        """All raw predictions (M per forward pass) for finite ``points`` (N, 3), each contact's index into
+        ``points``, and the index of the region each came from. ``regions``: index arrays into ``points``,
+        run as one batch of ceil(forward_passes / len(regions)) passes each (about the cost of
+        ``forward_passes`` passes over the whole cloud); None: the whole cloud, ``forward_passes`` passes."""
         rng = np.random.default_rng(seed)
-        n_in, n = len(points), self.model.config.n_points
-        chosen = []
-        for _ in range(self.forward_passes):
-            if n_in >= n:
-                chosen.append(rng.choice(n_in, n, replace=False))
-            else:
-                chosen.append(np.concatenate([rng.permutation(n_in), rng.choice(n_in, n - n_in, replace=True)]))
+        n = self.model.config.n_points
+        regions = [np.arange(len(points))] if regions is None else regions
+        passes = -(-self.forward_passes // len(regions))
+        chosen, region = [], []
+        for k, members in enumerate(regions):
+            for _ in range(passes):
+                if len(members) >= n:
+                    chosen.append(members[rng.choice(len(members), n, replace=False)])
+                else:
+                    chosen.append(members[np.concatenate([rng.permutation(len(members)),
+                                                          rng.choice(len(members), n - len(members))])])
+                region.append(k)
         chosen = np.stack(chosen)                     # (P, n)
         sample = points[chosen]                       # (P, n, 3)
         mean = sample.mean(axis=1, keepdims=True)     # each pass centred at its own mean
@@ -241,16 +281,16 @@ class ContactGraspNetGenerator:
         self.model.eval()
         with torch.inference_mode():
             out = self.model(x, block_dtype=self.block_dtype)
-            X, widths = rep.predicted_grasps(out.points, out.z1, out.z2, out.width_logits)
+            X, widths = rep.predicted_grasps(out.points, out.z1, out.z2, out.width_logits, self.width_quantile)
             scores = torch.sigmoid(out.score_logits)
         X = X.double().cpu().numpy()
         X[..., :3, 3] += mean
         contacts = out.points.double().cpu().numpy() + mean
-        idx = np.take_along_axis(chosen, out.indices.cpu().numpy(), axis=1).reshape(-1)
+        idx = np.take_along_axis(chosen, out.indices.cpu().numpy(), axis=1)
         grasps = GraspSet(X.reshape(-1, 4, 4), widths.double().cpu().numpy().reshape(-1),
-                          scores.double().cpu().numpy().reshape(-1), contacts.reshape(-1, 3), np.full(len(idx), -1),
-                          "C")
-        return grasps, idx
+                          scores.double().cpu().numpy().reshape(-1), contacts.reshape(-1, 3),
+                          np.full(idx.size, -1), "C")
+        return grasps, idx.reshape(-1), np.repeat(np.array(region), idx.shape[1])
 
     def candidates(self, grasps: GraspSet, on_segment: np.ndarray, segmented: bool, frame: str) -> GraspSet:
         """Raw predictions that selection may keep, labelled with ``on_segment`` (the segment of each contact),
@@ -330,11 +370,21 @@ def _has_amx() -> bool:
     return bool(getattr(torch.cpu, "_is_amx_tile_supported", lambda: False)())
 
 
+def region_cube(segment_points: np.ndarray, edge: tuple[float, float] = (0.3, 0.6)) -> tuple[np.ndarray, float]:
+    """(centre (3,), half edge) of the axis-aligned cube of edge clip(2 x extent, *edge) m centred on the
+    segment's centroid (extent = largest side of the segment's bounding box): the paper's local region."""
+    extent = (segment_points.max(axis=0) - segment_points.min(axis=0)).max()
+    return segment_points.mean(axis=0), float(np.clip(2 * extent, edge[0], edge[1]) / 2)
+
+
 def local_region_mask(points: np.ndarray, segment_points: np.ndarray,
                       edge: tuple[float, float] = (0.3, 0.6)) -> np.ndarray:
-    """(N,) mask of ``points`` inside the axis-aligned cube of edge clip(2 x extent, *edge) m centred on
-    the segment's centroid (extent = largest side of the segment's bounding box)."""
-    centre = segment_points.mean(axis=0)
-    extent = (segment_points.max(axis=0) - segment_points.min(axis=0)).max()
-    half = np.clip(2 * extent, edge[0], edge[1]) / 2
+    """(N,) mask of ``points`` inside the segment's local region (:func:`region_cube`)."""
+    centre, half = region_cube(segment_points, edge)
     return np.all(np.abs(points - centre) <= half, axis=1)
+
+
+def _voxelised(points: np.ndarray, segs: np.ndarray | None, voxel: float) -> tuple[np.ndarray, np.ndarray | None]:
+    """The centroid of each occupied voxel of edge ``voxel`` (m), one per segment in it."""
+    pts, labels, _ = voxel_downsample(points, voxel, segs)
+    return pts, labels

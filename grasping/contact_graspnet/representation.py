@@ -41,16 +41,27 @@ def grasp_poses(contacts: Tensor, b: Tensor, a: Tensor, widths: Tensor) -> Tenso
     return X
 
 
-def widths_from_logits(width_logits: Tensor) -> Tensor:
-    """Contact width (...) of the most confident bin (..., 10): its value, at most MAX_GRASP_WIDTH."""
+def widths_from_logits(width_logits: Tensor, quantile: float | None = None) -> Tensor:
+    """Contact width (...) from the width logits (..., 10), at most MAX_GRASP_WIDTH: the value of the most
+    confident bin (``quantile`` None, the paper), or of the first bin at which the bins' sigmoid
+    probabilities, normalised to sum to one, reach ``quantile`` from below (an upper quantile of the
+    network's own belief: a width one bin too small closes the hand on the object, one too large costs a
+    few millimetres of travel)."""
     values = torch.as_tensor(gripper.WIDTH_BIN_VALUES, dtype=width_logits.dtype, device=width_logits.device)
-    return values[width_logits.argmax(-1)].clamp_max(gripper.MAX_GRASP_WIDTH)
+    if quantile is None:
+        return values[width_logits.argmax(-1)].clamp_max(gripper.MAX_GRASP_WIDTH)
+    p = torch.sigmoid(width_logits)
+    cdf = (p / p.sum(-1, keepdim=True).clamp_min(1e-12)).cumsum(-1)
+    first = (cdf < quantile).sum(-1).clamp_max(len(gripper.WIDTH_BIN_VALUES) - 1)
+    return values[first].clamp_max(gripper.MAX_GRASP_WIDTH)
 
 
-def predicted_grasps(contacts: Tensor, z1: Tensor, z2: Tensor, width_logits: Tensor) -> tuple[Tensor, Tensor]:
-    """Head outputs -> (X_CG (..., 4, 4), widths (...)), the full 6-DoF grasps of the network."""
+def predicted_grasps(contacts: Tensor, z1: Tensor, z2: Tensor, width_logits: Tensor,
+                     width_quantile: float | None = None) -> tuple[Tensor, Tensor]:
+    """Head outputs -> (X_CG (..., 4, 4), widths (...)), the full 6-DoF grasps of the network
+    (``width_quantile``: see :func:`widths_from_logits`)."""
     b, a = baseline_and_approach(z1, z2)
-    widths = widths_from_logits(width_logits)
+    widths = widths_from_logits(width_logits, width_quantile)
     return grasp_poses(contacts, b, a, widths), widths
 
 

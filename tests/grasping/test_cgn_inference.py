@@ -64,8 +64,8 @@ def test_forward_passes_pool_independent_resamplings(net, scene_cloud):
     one = _gen(net, precision="float32")
     three = _gen(net, precision="float32", forward_passes=3)
     pts = scene_cloud.points_C
-    g1, i1 = one.run_network(pts, seed=5)
-    g3, i3 = three.run_network(pts, seed=5)
+    g1, i1, _ = one.run_network(pts, seed=5)
+    g3, i3, _ = three.run_network(pts, seed=5)
     m = len(g1)
     assert len(g3) == 3 * m and len(i3) == 3 * m
     np.testing.assert_array_equal(i3[:m], i1)
@@ -361,3 +361,41 @@ def test_levelled_turns_the_closing_axis_towards_the_horizontal_about_the_pads()
                                    np.broadcast_to(np.eye(3), (3, 3, 3)), atol=1e-12)
         np.testing.assert_allclose(np.linalg.det(s.X[:, :3, :3]), 1.0)
         assert s.widths.tolist() == g.widths.tolist() and s.scores.tolist() == g.scores.tolist()
+
+
+def test_local_regions_setting_batches_every_region_and_the_call_overrides_it(net, scene_cloud):
+    _constant_scores(net, 0.9)
+    segs = scene_cloud.segments.copy()
+    segs[segs == 0] = -1
+    gen = _gen(net, local_regions=True, forward_passes=4)
+    g = gen.predict(scene_cloud.points_C, segments=segs)
+    assert set(np.unique(g.segment_ids)) == {1, 2, 3, 4, 5}
+    regions = [np.flatnonzero(local_region_mask(scene_cloud.points_C, scene_cloud.points_C[segs == s]))
+               for s in range(1, 6)]
+    grasps, idx, region = gen.run_network(scene_cloud.points_C, 0, regions)
+    # 5 regions, ceil(4 / 5) = 1 pass each, every contact from its own region
+    assert len(grasps) == 5 * net.config.set_abstraction[0].n_centroids
+    for k in range(5):
+        assert np.isin(idx[region == k], regions[k]).all()
+    whole = gen.predict(scene_cloud.points_C, segments=segs, local_regions=False)
+    assert not np.array_equal(np.sort(whole.contacts, 0), np.sort(g.contacts, 0))
+    # without targets (every id < 0) the whole cloud is used, as without local regions
+    none = np.full(len(segs), -1)
+    np.testing.assert_array_equal(gen.predict(scene_cloud.points_C, segments=none).X,
+                                  gen.predict(scene_cloud.points_C, segments=none, local_regions=False).X)
+
+
+def test_voxel_grid_feeds_the_steps_after_the_network(net, scene_cloud):
+    _constant_scores(net, 0.9)
+    gen = ContactGraspNetGenerator(net, voxel=0.004, seat_depth=0.0)
+    plain = ContactGraspNetGenerator(net, seat_depth=0.0)
+    a = gen.predict(scene_cloud.points_C, seed=2)
+    b = plain.predict(scene_cloud.points_C, seed=2)
+    # the network sampled the same points; only the checks' cloud differs
+    np.testing.assert_array_equal(np.sort(a.contacts, 0), np.sort(b.contacts, 0))
+    for bad in (-0.001, 0.05):
+        with pytest.raises(ValueError, match="voxel"):
+            ContactGraspNetGenerator(net, voxel=bad)
+    for bad in (0.0, 1.0):
+        with pytest.raises(ValueError, match="width_quantile"):
+            ContactGraspNetGenerator(net, width_quantile=bad)

@@ -98,3 +98,18 @@ def test_poses_keep_leading_shape(n):
     c, z = torch.zeros(2, n, 3), torch.randn(2, n, 3)
     X, w = rep.predicted_grasps(c, z, torch.randn(2, n, 3), torch.randn(2, n, 10))
     assert X.shape == (2, n, 4, 4) and w.shape == (2, n)
+
+
+def test_width_quantile_reads_the_upper_quantile_of_the_bins():
+    from grasping.contact_graspnet.representation import widths_from_logits
+
+    # sigmoid probabilities 0.5 on bins 1 and 6 and ~0 elsewhere: normalised, 0.5 up to bin 1 and 1.0 at 6
+    logits = torch.full((1, 10), -30.0)
+    logits[0, [1, 6]] = 0.0
+    values = torch.as_tensor(gripper.WIDTH_BIN_VALUES)
+    assert float(widths_from_logits(logits)) == pytest.approx(float(values[1]))           # argmax: the first
+    assert float(widths_from_logits(logits, 0.4)) == pytest.approx(float(values[1]))
+    assert float(widths_from_logits(logits, 0.6)) == pytest.approx(float(values[6]))
+    top = torch.full((1, 10), -30.0)
+    top[0, 9] = 5.0
+    assert float(widths_from_logits(top, 0.99)) == pytest.approx(gripper.MAX_GRASP_WIDTH)   # clipped
