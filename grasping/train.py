@@ -283,7 +283,7 @@ def train(cfg: dict, restart: bool = False, progress: bool = True, max_steps: in
     step = 0
     state_path, last_path = out / "train_state.pt", out / "checkpoint_last.pt"
     if state_path.is_file() and last_path.is_file() and not restart:
-        state = torch.load(state_path, map_location=device, weights_only=False)
+        state = torch.load(state_path, map_location=device, weights_only=True)  # never unpickle code
         loaded = load_checkpoint(ContactGraspNet, last_path, map_location=device)
         if loaded.config != net_cfg:
             raise ValueError(f"{last_path} holds a different network config than {cfg['name']}; use --restart")
