@@ -14,6 +14,7 @@ are never generated here (a test checks names and geometric fingerprints).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import re
 from dataclasses import dataclass, field
@@ -29,6 +30,7 @@ SPLITS = {"train": 1, "heldout": 2, "test": 3}
 KINDS = {
     "box": 1.0, "cylinder": 1.0, "bottle": 1.2, "revolved": 1.0, "mug": 1.0, "cup": 0.8, "bowl": 0.6,
     "cone": 0.5, "capsule": 0.7, "ellipsoid": 0.7, "superquadric": 1.2, "extrusion": 1.0, "union": 1.3,
+    "rounded_box": 1.2, "blob": 1.0, "tool": 1.2, "lidded": 0.8,
 }
 """Kinds and their relative frequencies."""
 
@@ -106,14 +108,41 @@ def _kind_for(seed: int) -> str:
 
 
 def make_object(split: str, index: int) -> ProceduralObject:
-    """The object ``index`` of ``split`` (same arguments, same mesh)."""
+    """The object ``index`` of ``split`` (same arguments, same mesh). A draw that matches an evaluation object
+    by geometry (:func:`matches_evaluation`) is drawn again from the same stream."""
     seed = object_seed(split, index)
     kind = _kind_for(seed)
     rng = np.random.default_rng([seed, 1])
-    parts, params = _BUILDERS[kind](rng)
-    parts = [_clean(p) for p in parts]
-    parts = _canonical(parts)
-    return ProceduralObject(f"{split}-{index:05d}-{kind}", kind, seed, parts, params)
+    for _ in range(MAX_REDRAWS):
+        parts, params = _BUILDERS[kind](rng)
+        parts = _canonical([_clean(p) for p in parts])
+        obj = ProceduralObject(f"{split}-{index:05d}-{kind}", kind, seed, parts, params)
+        if not matches_evaluation(obj.fingerprint()):
+            return obj
+    raise RuntimeError(f"object {split} {index} ({kind}): {MAX_REDRAWS} draws all match an evaluation object")
+
+
+MAX_REDRAWS = 20
+EVALUATION_OBJECTS = Path(__file__).resolve().parents[2] / "models" / "objects"
+"""The household objects of the evaluation (``*/visual.obj``): never to be made as training objects."""
+
+
+def matches_evaluation(print_: np.ndarray) -> bool:
+    """Whether a :func:`fingerprint` is that of an evaluation object: principal extents within 2 mm, hull volume
+    and area within 3 %."""
+    ev = evaluation_fingerprints()
+    if not len(ev):
+        return False
+    return bool(np.any(np.all(np.abs(ev[:, :3] - print_[:3]) < 0.002, axis=1)
+                       & (np.abs(ev[:, 3] - print_[3]) < 0.03 * ev[:, 3])
+                       & (np.abs(ev[:, 4] - print_[4]) < 0.03 * ev[:, 4])))
+
+
+@functools.lru_cache(maxsize=1)
+def evaluation_fingerprints() -> np.ndarray:
+    """(E, 5) fingerprints of the evaluation objects (none where the folder is absent), computed once."""
+    files = sorted(EVALUATION_OBJECTS.glob("*/visual.obj"))
+    return np.array([fingerprint(trimesh.load(f, force="mesh")) for f in files]).reshape(-1, 5)
 
 
 def object_by_id(oid: str, mesh_dir: str | Path | None = None) -> ProceduralObject:
@@ -579,6 +608,57 @@ def _union(rng):
     return parts, {"n_parts": n}
 
 
+def _rounded_box(rng):
+    """A box with rounded edges and corners (food packs, soap, phones): the hull of 8 corner spheres."""
+    a = _graspable(rng, 0.025, 0.075)
+    dims = rng.permutation([a, float(rng.uniform(0.04, 0.18)), float(rng.uniform(0.02, 0.2))])
+    dims[2] = min(dims[2], max(dims[0], dims[1]) * 1.8)
+    r = float(rng.uniform(0.002, 0.35 * dims.min()))
+    ball = trimesh.creation.icosphere(2, radius=r)
+    corners = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T * (dims / 2 - r)
+    mesh = trimesh.convex.convex_hull(np.vstack([ball.vertices + c for c in corners]))
+    mesh.apply_translation([0, 0, dims[2] / 2])
+    return [mesh], {"size": dims.tolist(), "radius": r}
+
+
+def _blob(rng):
+    """A fruit-like body: a sphere with low-order bumps, elongated and tapered (apples, pears, peppers)."""
+    sphere = trimesh.creation.icosphere(3)
+    v = sphere.vertices
+    r = 1.0 + sum(float(rng.normal(0, 0.06)) * np.cos(k * np.arctan2(v[:, 1], v[:, 0]) + rng.uniform(0, 6.3))
+                  * (1 - v[:, 2] ** 2) for k in (2, 3, 5))
+    r = r + float(rng.uniform(-0.25, 0.25)) * v[:, 2]              # taper: pear or apple
+    size = _graspable(rng, 0.035, 0.09) / 2
+    scale = size * np.array([1.0, float(rng.uniform(0.7, 1.0)), float(rng.uniform(0.7, 1.6))])
+    mesh = trimesh.Trimesh(v * np.clip(r, 0.6, 1.6)[:, None] * scale, sphere.faces, process=True)
+    return [mesh], {"size": scale.tolist()}
+
+
+def _tool(rng):
+    """A tool lying flat: a long handle (rod or bar) with a head at one end (hammers, spatulas, brushes)."""
+    length = float(rng.uniform(0.1, 0.25))
+    d = _graspable(rng, 0.012, 0.035)
+    if rng.random() < 0.5:
+        handle = trimesh.creation.capsule(height=length, radius=d / 2, count=[16, 8])
+        handle.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [0, 1, 0]))
+    else:
+        handle = trimesh.creation.box([length, d, d * float(rng.uniform(0.4, 1.0))])
+    head_dims = [float(rng.uniform(0.015, 0.05)), float(rng.uniform(0.03, 0.12)), float(rng.uniform(0.004, 0.04))]
+    head = trimesh.creation.box(head_dims)
+    head.apply_translation([length / 2 + head_dims[0] / 2 - 0.005, 0, 0])
+    return _rest_on_most_probable_face([handle, head]), {"length": length, "handle": d, "head": head_dims}
+
+
+def _lidded(rng):
+    """A container with a lid (jars, tins): a body of revolution under a slightly wider lid."""
+    r = _graspable(rng, 0.03, 0.085) / 2
+    h = float(rng.uniform(0.03, 0.16))
+    lip = float(rng.uniform(0.001, 0.005))
+    lid = float(rng.uniform(0.006, 0.02))
+    prof = [(0, 0), (r, 0), (r, h - lid), (r + lip, h - lid), (r + lip, h), (0, h)]
+    return [revolve(_dedupe(prof))], {"radius": r, "height": h}
+
+
 def _dedupe(prof):
     out = [prof[0]]
     for p in prof[1:]:
@@ -590,7 +670,8 @@ def _dedupe(prof):
 _BUILDERS = {
     "box": _box, "cylinder": _cylinder, "bottle": _bottle, "revolved": _revolved, "mug": _mug, "cup": _cup,
     "bowl": _bowl, "cone": _cone, "capsule": _capsule, "ellipsoid": _ellipsoid, "superquadric": _superquadric,
-    "extrusion": _extrusion, "union": _union,
+    "extrusion": _extrusion, "union": _union, "rounded_box": _rounded_box, "blob": _blob, "tool": _tool,
+    "lidded": _lidded,
 }
 assert set(_BUILDERS) == set(KINDS)
 

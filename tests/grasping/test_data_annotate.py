@@ -82,7 +82,7 @@ def test_box_positives_are_antipodal_and_collision_free(box_annotation):
 
 
 def test_positive_rate_and_cache_round_trip(tmp_path):
-    oid = make_object("train", 4).object_id
+    oid = next(o.object_id for o in (make_object("train", i) for i in range(50)) if o.kind == "box")
     path = A.annotate_cached(oid, tmp_path, n_samples=200, n_approach=4)
     ann = A.Annotation.load(path)
     assert ann.object_id == oid and ann.positive.sum() >= 50
