@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= out
 
-.PHONY: demo test bench install clean system-deps train-data train rescorer evaluate ship
+.PHONY: demo test bench install clean system-deps train-data train train-real rescorer evaluate ship
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "Python >= 3.11 is required (found %s)" % sys.version.split()[0])'
@@ -54,6 +54,19 @@ train-data: $(STAMP)
 
 train: $(STAMP)
 	$(BIN)/python -m grasping.train --config grasping/configs/cpu_small.yaml
+
+# The long run towards real objects (grasping/configs/real_mixed.yaml), resumed from its committed folder
+# models/contact_graspnet/runs/real_mixed: annotations and the mixed-layout scenes are made (or completed) first;
+# training starts once TRAIN_REAL_MIN scenes exist and picks up the rest as the generator writes them.
+TRAIN_REAL_SCENES ?= 2000
+TRAIN_REAL_MIN ?= 40
+train-real: $(STAMP)
+	$(GEN) annotate --split train --count 1200 --workers 2
+	$(GEN) annotate --split heldout --count 150 --workers 2
+	$(GEN) scenes --split heldout --objects 150 --count 40 --layout mixed --out .cache/grasping/datasets/heldout_mixed --workers 2
+	$(GEN) scenes --split train --objects 1200 --count $(TRAIN_REAL_MIN) --layout mixed --out .cache/grasping/datasets/train_mixed --workers 2
+	$(GEN) scenes --split train --objects 1200 --count $(TRAIN_REAL_SCENES) --layout mixed --out .cache/grasping/datasets/train_mixed > .cache/grasping/train_mixed_scenes.log 2>&1 & \
+	  $(BIN)/python -m grasping.train --config grasping/configs/real_mixed.yaml; wait
 
 # The learned re-scorer (grasping.rescore) on the shipped network's grasps; needs train-data.
 RESCORE := $(BIN)/python -m grasping.rescore

@@ -103,7 +103,7 @@ def cmd_scenes(a) -> int:
     n_objects = a.objects if a.objects is not None else (0 if a.meshes else 1000)
     generate_dataset(Path(a.out), split=a.split, n_objects=n_objects, n_scenes=a.count, n_views=a.views,
                      seed=a.seed, cache=a.cache, executor=a.executor, workers=a.workers,
-                     address=a.ray_address, n_store=a.points, meshes=a.meshes)
+                     address=a.ray_address, n_store=a.points, meshes=a.meshes, layout=a.layout)
     return 0
 
 
@@ -143,6 +143,10 @@ def main(argv: list[str] | None = None) -> int:
             s.add_argument("--count", type=int, default=1000, help="number of scenes")
             s.add_argument("--views", type=int, default=4, help="camera views per scene")
             s.add_argument("--points", type=int, default=20000, help="points stored per view")
+            s.add_argument("--layout", default="clutter", choices=("clutter", "mixed"),
+                           help="clutter: 8-12 objects, the paper's views; mixed: single objects, sparse and "
+                                "cluttered tables at a user's camera distances, half the views cropped to an "
+                                "object's local region (grasping.data.scenes.LAYOUTS)")
             s.add_argument("--out", required=True)
         else:
             s.add_argument("--objects", type=int, default=40)

@@ -217,18 +217,46 @@ def render_view(scene: Scene, X_WC: np.ndarray, rng: np.random.Generator,
     return points, label.reshape(-1)[pix]
 
 
+LAYOUTS = ("clutter", "mixed")
+"""``clutter``: the paper's training scenes (8-12 objects on a 0.8 m table, cameras 0.9-1.3 m away, 30-90 deg up,
+the stored points drawn from the whole frame). ``mixed``: nearer a user's table: a single object (a quarter
+of the scenes), 2-5 objects (a quarter) or 8-12, on a 1.6 m table (tiled), cameras 0.6-1.3 m away and 20-90 deg
+up, each aimed within a few cm of a random object; each view's stored points are drawn, half of the time, from the local region (the inference's cube) of a
+random object in view instead of the whole frame, as the generator's local regions feed the network."""
+MIXED_COUNTS = ((1, 1), (2, 5), N_OBJECTS)
+MIXED_COUNT_P = (0.25, 0.25, 0.5)
+MIXED_DISTANCE = (0.6, 1.3)
+MIXED_POLAR_DEG = (20.0, 160.0)
+MIXED_CROP_P = 0.5
+MIXED_TABLE = (1.6, 32)
+
+
 def make_scene_file(path: Path, pool: list[str], seed_key: tuple[int, ...], n_views: int, n_store: int,
-                    cache: str | Path = DEFAULT_CACHE) -> dict:
-    """Generate, render, label and write one scene file; returns a small summary."""
+                    cache: str | Path = DEFAULT_CACHE, layout: str = "clutter") -> dict:
+    """Generate, render, label and write one scene file (``layout``: see LAYOUTS); returns a small summary."""
     t0 = time.perf_counter()
     rng = np.random.default_rng(list(seed_key))
-    scene = sample_scene(pool, rng, cache)
-    tris = scene_triangles(scene, cache)
+    if layout == "clutter":
+        scene = sample_scene(pool, rng, cache)
+        tris = scene_triangles(scene, cache)
+    elif layout == "mixed":
+        counts = MIXED_COUNTS[int(rng.choice(len(MIXED_COUNTS), p=MIXED_COUNT_P))]
+        scene = sample_scene(pool, rng, cache, n_objects=counts)
+        tris = scene_triangles(scene, cache, table_size=MIXED_TABLE[0], table_tiles=MIXED_TABLE[1])
+    else:
+        raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
     centre = np.r_[rng.normal(0, 0.05, 2), 0.0]
     views = []
     for _ in range(n_views):
-        X_WC = render.sample_view(rng, centre)
+        if layout == "clutter":
+            X_WC = render.sample_view(rng, centre)
+        else:  # aimed near one of the objects, as a user points the camera at what is to be picked
+            k = int(rng.integers(len(scene.object_ids))) if len(scene.object_ids) else -1
+            aim = scene.X_WO[k][:3, 3] * [1, 1, 0] if k >= 0 else centre
+            X_WC = render.sample_view(rng, aim + np.r_[rng.normal(0, 0.03, 2), 0.0], MIXED_POLAR_DEG, MIXED_DISTANCE)
         pts, seg = render_view(scene, X_WC, rng, triangles=tris)
+        if layout == "mixed" and rng.random() < MIXED_CROP_P:
+            pts, seg = _crop_to_region(pts, seg, rng)
         sel = rng.choice(len(pts), n_store, replace=len(pts) < n_store)
         pts, seg = pts[sel], seg[sel]
         positive, X_CG, widths = lab.view_labels(pts, X_WC, scene.X_WG, scene.widths, scene.contacts_W)
@@ -236,6 +264,21 @@ def make_scene_file(path: Path, pool: list[str], seed_key: tuple[int, ...], n_vi
     offsets = write_scene_file(path, scene, views)
     return {"scene": path.name, "objects": len(scene.object_ids), "grasps": len(scene.X_WG),
             "positive_fraction": float(offsets[-1] / (n_views * n_store)), "seconds": time.perf_counter() - t0}
+
+
+def _crop_to_region(points: np.ndarray, segments: np.ndarray, rng: np.random.Generator, min_points: int = 50
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The points in the local region (the paper's cube, as inference crops it) of a random object with at
+    least ``min_points`` in view; all of them where none has."""
+    from grasping.contact_graspnet.inference import local_region_mask
+
+    ids, counts = np.unique(segments[segments > 0], return_counts=True)
+    ids = ids[counts >= min_points]
+    if not len(ids):
+        return points, segments
+    k = ids[rng.integers(len(ids))]
+    inside = local_region_mask(points, points[segments == k])
+    return points[inside], segments[inside]
 
 
 def write_scene_file(path: Path, scene: Scene, views: list[tuple]) -> np.ndarray:
@@ -274,8 +317,8 @@ def scene_from_file(data: dict) -> Scene:
 
 
 def _scene_task(args):
-    path, pool, seed_key, n_views, n_store, cache = args
-    return make_scene_file(Path(path), pool, seed_key, n_views, n_store, cache)
+    path, pool, seed_key, n_views, n_store, cache, layout = args
+    return make_scene_file(Path(path), pool, seed_key, n_views, n_store, cache, layout)
 
 
 SPLIT_SEED = {"train": 11, "heldout": 22, "test": 33}
@@ -293,7 +336,7 @@ def dataset_pool(split: str, n_objects: int, cache: str | Path = DEFAULT_CACHE, 
 def generate_dataset(out: Path, split: str = "train", n_objects: int = 1000, n_scenes: int = 1000,
                      n_views: int = 4, seed: int = 0, cache: str | Path = DEFAULT_CACHE, executor: str = "local",
                      workers: int = 1, address: str | None = None, n_store: int = 20000,
-                     meshes: bool = False) -> dict:
+                     meshes: bool = False, layout: str = "clutter") -> dict:
     """Write scenes 0..n_scenes-1 of a dataset folder (existing scene files are kept: resumable). The object
     pool is objects 0..n_objects-1 of ``split`` and, with ``meshes``, every mesh imported into ``cache``
     (``python -m grasping.data.generate import-meshes``)."""
@@ -319,17 +362,17 @@ def generate_dataset(out: Path, split: str = "train", n_objects: int = 1000, n_s
     meta = {"version": SCENE_VERSION, "annotation_version": ANNOTATION_VERSION, "split": split,
             "n_objects": n_objects, "pool_size": len(pool), "n_views": n_views, "n_store": n_store, "seed": seed,
             "camera": render.STATION_CAMERA.__dict__, "table_size": TABLE_SIZE, "placement_half": PLACEMENT_HALF,
-            "contact_radius": lab.CONTACT_RADIUS, "meshes": imported}
+            "contact_radius": lab.CONTACT_RADIUS, "meshes": imported, "layout": layout}
     meta_path = out / "dataset.json"
     old = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
     if old:
-        for key in ("version", "annotation_version", "split", "n_views", "n_store", "seed", "meshes"):
-            if old.get(key, [] if key == "meshes" else None) != meta[key]:
+        for key in ("version", "annotation_version", "split", "n_views", "n_store", "seed", "meshes", "layout"):
+            if old.get(key, {"meshes": [], "layout": "clutter"}.get(key)) != meta[key]:
                 raise ValueError(f"{out} was generated with {key}={old.get(key)!r}, not {meta[key]!r}")
     meta["n_scenes"] = max(n_scenes, old.get("n_scenes", 0))
     meta_path.write_text(json.dumps(meta, indent=1))
     tasks = [(str(out / f"scene_{i:06d}.npz"), pool, (seed, SPLIT_SEED.get(split, 99), i), n_views, n_store,
-              str(cache)) for i in range(n_scenes) if not (out / f"scene_{i:06d}.npz").is_file()]
+              str(cache), layout) for i in range(n_scenes) if not (out / f"scene_{i:06d}.npz").is_file()]
     print(f"{n_scenes - len(tasks)} of {n_scenes} scenes exist; generating {len(tasks)}", file=sys.stderr)
     t0 = time.perf_counter()
     with open(out / "progress.jsonl", "a") as log:

@@ -148,3 +148,37 @@ def test_a_dataset_of_another_scene_version_is_not_resumed(tiny, tmp_path):
     (out / "dataset.json").write_text(json.dumps(meta))
     with pytest.raises(ValueError, match=f"generated with version={S.SCENE_VERSION - 1}, not {S.SCENE_VERSION}"):
         S.generate_dataset(out, "train", n_objects=12, n_scenes=1, n_views=2, n_store=4096, cache=cache)
+
+
+def test_mixed_layout_has_single_objects_near_views_and_region_crops(tiny, tmp_path):
+    """The mixed layout: some scenes of one object, cameras 0.6-1.3 m from an object, and stored views drawn
+    from one object's local region."""
+    _, cache = tiny
+    pool = S.dataset_pool("train", 12, cache)
+    counts, crops, distances = [], 0, []
+    for i in range(12):
+        path = tmp_path / f"scene_{i:06d}.npz"
+        S.make_scene_file(path, pool, (0, 11, i), 2, 2048, cache, layout="mixed")
+        data = S.load_scene(path)
+        counts.append(len(data["object_ids"]))
+        for v in range(2):
+            pts = data["points"][v]
+            X_WC = data["X_WC"][v]
+            # the optical axis meets the table plane at the aim point, that far from the camera
+            distances.append(-X_WC[2, 3] / X_WC[2, 2])
+            # a crop fits in the largest local-region cube (0.6 m); a whole frame of the 1.6 m table does not
+            crops += bool(np.ptp(pts, axis=0).max() <= 0.6 + 1e-6)
+    assert 1 in counts and max(counts) >= 8
+    assert crops >= 3
+    assert S.MIXED_DISTANCE[0] - 1e-9 <= min(distances) and max(distances) <= S.MIXED_DISTANCE[1] + 1e-9
+    with pytest.raises(ValueError, match="layout must be one of"):
+        S.make_scene_file(tmp_path / "x.npz", pool, (0, 11, 0), 1, 256, cache, layout="packed")
+
+
+def test_a_dataset_of_another_layout_is_not_resumed(tiny, tmp_path):
+    _, cache = tiny
+    S.generate_dataset(tmp_path, "train", n_objects=12, n_scenes=1, n_views=1, n_store=1024, cache=cache,
+                       layout="mixed")
+    assert json.loads((tmp_path / "dataset.json").read_text())["layout"] == "mixed"
+    with pytest.raises(ValueError, match="layout='mixed', not 'clutter'"):
+        S.generate_dataset(tmp_path, "train", n_objects=12, n_scenes=1, n_views=1, n_store=1024, cache=cache)
