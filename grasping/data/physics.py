@@ -245,8 +245,10 @@ def _com_W(plant, plant_context, rig) -> np.ndarray:
     return X.multiply(rig.com_O)
 
 
-@functools.lru_cache(maxsize=4)
+@functools.lru_cache(maxsize=16)
 def _rig_for(oid: str, cache: str) -> GraspRig:
+    """The rig of one object, kept for the 16 last: an evaluation checks each row's top-1 of every visible object of
+    a scene (up to 12) in turn, and a rig costs a convex decomposition (seconds for a household scan)."""
     return build_rig(cached_object(oid, cache))
 
 
