@@ -229,7 +229,7 @@ class ContactGraspNetGenerator:
             own = np.array([targets[k] for k in keep])[region]
             raw = [self.candidates(grasps, np.where(segs[idx] == own, own, -1), True, frame)]
         if self.voxel > 0:  # the network sampled the points as seen; the steps after it read a voxel grid
-            points, segs = _voxelised(points, segs, self.voxel)
+            points, segs, _ = voxel_downsample(points, self.voxel, segs)
         raw = [r for r in raw if len(r)]
         if not raw:
             return GraspSet.empty(frame)
@@ -383,8 +383,3 @@ def local_region_mask(points: np.ndarray, segment_points: np.ndarray,
     centre, half = region_cube(segment_points, edge)
     return np.all(np.abs(points - centre) <= half, axis=1)
 
-
-def _voxelised(points: np.ndarray, segs: np.ndarray | None, voxel: float) -> tuple[np.ndarray, np.ndarray | None]:
-    """The centroid of each occupied voxel of edge ``voxel`` (m), one per segment in it."""
-    pts, labels, _ = voxel_downsample(points, voxel, segs)
-    return pts, labels
