@@ -226,8 +226,8 @@ def _evaluate_scene(task: tuple) -> dict:
             g = gen.predict(pts, segments=segs, seed=seed, up_C=up_in_camera(X_WC[:3, :3]))
             dt = time.perf_counter() - t0
             X_WG = np.einsum("ij,njk->nik", X_WC, g.X) if len(g) else np.zeros((0, 4, 4))
-            retry = open_wide_retry.get(name, True) if isinstance(open_wide_retry, dict) else open_wide_retry
-            lab = scene_labels(geo, X_WG, g.widths, margin=opening_margin, open_wide_retry=retry)
+            lab = scene_labels(geo, X_WG, g.widths, margin=opening_margin,
+                               open_wide_retry=_retry_for(open_wide_retry, name))
             rec = records[name]
             for i in range(len(g)):
                 rec["grasps"].append({"scene": si, "view": v, "score": float(g.scores[i]),
@@ -242,10 +242,15 @@ def _evaluate_scene(task: tuple) -> dict:
                 rec["objects"].append(_object_row(scene, si, v, k, mine, X_WG, g.widths, lab, physics,
                                                   opening_margin, cache))
         if ground_truth:
-            retry = open_wide_retry.get(GROUND_TRUTH, True) if isinstance(open_wide_retry, dict) else open_wide_retry
             _ground_truth_rows(records[GROUND_TRUTH], scene, geo, si, v, visible, physics, seed, opening_margin,
-                               retry, cache)
+                               _retry_for(open_wide_retry, GROUND_TRUTH), cache)
     return records
+
+
+def _retry_for(open_wide_retry: bool | dict, row: str) -> bool:
+    """Whether ``row``'s labels retry fully open: one setting for every row, or {row name: setting} (rows not
+    named retry)."""
+    return open_wide_retry.get(row, True) if isinstance(open_wide_retry, dict) else bool(open_wide_retry)
 
 
 def _object_row(scene: S.Scene, si: int, v: int, k: int, ranked: np.ndarray, X_WG: np.ndarray, widths: np.ndarray,
