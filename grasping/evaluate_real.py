@@ -152,12 +152,11 @@ def run(split: str, checkpoint: str | None, out: Path, views: int = 3, clutter_s
         (folder / "summary.json").write_text(json.dumps(summary, indent=1))
         plot(summary, folder)
         rows = [*gens, GROUND_TRUTH]
+        figures = {row: row_summary(records, summary, row) for row in rows}
         results["datasets"][kind] = {
             "data": str(data), "seconds": round(time.perf_counter() - t0, 1),
-            "n_views": row_summary(records, summary, rows[0])["n_views"],
-            "n_objects": len(records[rows[0]]["objects"]),
-            "rows": {row: row_summary(records, summary, row) for row in rows},
-            "per_object": per_object(records, rows)}
+            "n_views": figures[rows[0]]["n_views"], "n_objects": figures[rows[0]]["n_objects"],
+            "rows": figures, "per_object": per_object(records, rows)}
     # The headline: one entry per row name, its single-object figures with its clutter figures inside.
     for row in rows:
         single = results["datasets"].get("single", {}).get("rows", {}).get(row, {})
