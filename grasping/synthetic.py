@@ -72,6 +72,33 @@ def render(primitives: list[Primitive], X_WC: np.ndarray, resolution: tuple[int,
 
     ``depth_noise`` is the standard deviation (m) of Gaussian noise along each ray, clipped at 5 sigma.
     """
+    rays_C, best_t, normals_W, segments = _cast(primitives, X_WC, resolution, fov_y, table_half_extent)
+    valid = np.isfinite(best_t)
+    depth = best_t[valid]
+    if depth_noise > 0:
+        noise = np.random.default_rng(seed).normal(0.0, depth_noise, depth.shape)
+        depth = depth + np.clip(noise, -5 * depth_noise, 5 * depth_noise)
+    points_C = rays_C[valid] * depth[:, None]
+    return RenderedCloud(points_C, normals_W[valid] @ X_WC[:3, :3], segments[valid], X_WC)
+
+
+def depth_image(primitives: list[Primitive], X_WC: np.ndarray, resolution: tuple[int, int] = (640, 480),
+                fov_y: float = np.radians(45.0), table_half_extent: tuple[float, float] = (0.5, 0.4)
+                ) -> tuple[np.ndarray, np.ndarray, dict]:
+    """The scene as a camera delivers it: depth (H, W) along the optical axis in metres (0 = no return),
+    labels (H, W) (0 = nothing, 1 = table, k + 1 = primitive k) and the intrinsics {fx, fy, cx, cy, width,
+    height} in pixels (pixel centres at integer coordinates)."""
+    w, h = resolution
+    rays_C, best_t, _, segments = _cast(primitives, X_WC, resolution, fov_y, table_half_extent)
+    depth = np.where(np.isfinite(best_t), best_t * rays_C[:, 2], 0.0).reshape(h, w)
+    f = (h / 2) / np.tan(fov_y / 2)
+    K = {"fx": f, "fy": f, "cx": w / 2 - 0.5, "cy": h / 2 - 0.5, "width": w, "height": h}
+    return depth, (segments + 1).reshape(h, w), K
+
+
+def _cast(primitives, X_WC, resolution, fov_y, table_half_extent):
+    """Unit rays (H W, 3) in C, row-major from the top-left pixel, their first hit distance (inf: none), the
+    hit's normal in W and its segment (-1 none, 0 table, k primitive k-1)."""
     w, h = resolution
     f = (h / 2) / np.tan(fov_y / 2)
     u, v = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
@@ -100,14 +127,7 @@ def render(primitives: list[Primitive], X_WC: np.ndarray, resolution: tuple[int,
             raise ValueError(f"unknown primitive kind {prim.kind!r}")
         closer = t < best_t
         best_t[closer], normals_W[closer], segments[closer] = t[closer], n_O[closer] @ R.T, k
-
-    valid = np.isfinite(best_t)
-    depth = best_t[valid]
-    if depth_noise > 0:
-        noise = np.random.default_rng(seed).normal(0.0, depth_noise, depth.shape)
-        depth = depth + np.clip(noise, -5 * depth_noise, 5 * depth_noise)
-    points_C = rays_C[valid] * depth[:, None]
-    return RenderedCloud(points_C, normals_W[valid] @ R_WC, segments[valid], X_WC)
+    return rays_C, best_t, normals_W, segments
 
 
 def table_top_cloud(n_points: int = 20000, seed: int = 0, distance: float = 1.0,
