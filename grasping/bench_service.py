@@ -156,6 +156,13 @@ def main(argv: list[str] | None = None) -> int:
          "predict) is the last row."), "",
         *table, "",
         f"Errors: {len(errors)} of {args.requests}" + (f" ({', '.join(sorted(set(errors)))})" if errors else "") + ".",
+        "",
+        (f"Reading: on its own the service adds {100 * (percentile(single, 50) / d50 - 1):+.0f} % to a request "
+         f"(1 client: p50 {percentile(single, 50):.3f} s against {d50:.3f} s in process); under load the work per "
+         f"request stays {percentile(server_times, 50) / d50:.2f}x the direct call, while with {args.clients} "
+         f"clients each request also waits for those ahead of it (latency p50 {percentile(latencies, 50):.1f} s) "
+         f"and the throughput ({len(latencies) / wall:.2f} requests/s) is that of one request after another. "
+         "The 1-minute load at start is in the first line: other jobs on the machine slow every row alike."),
     ])
     print(section)
     if not args.no_write:
