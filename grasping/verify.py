@@ -86,46 +86,89 @@ def check_grasps(grasps: GraspSet, points: np.ndarray, opening_margin: float = g
     tree = cKDTree(points)
     commanded = np.clip(grasps.widths + opening_margin, 0.0, gripper.MAX_OPENING)
     centres = grasps.X[:, :3, 3] + _REACH_Z * grasps.X[:, :3, 2]
-    reach = _REACH + np.sqrt(3.0) * margin  # boxes grown by margin
+    labels = np.zeros(len(points), np.int64) if segments is None else np.asarray(segments).astype(np.int64)
+    deepest = max(shadow_depth, own_shadow_depth)
+    # A point in a box lies within _REACH (+ the margin) of the hand's centre, and a hidden point within
+    # ``deepest`` behind the observed one it stands behind: ball queries find every point that can matter.
+    reach = _REACH + np.sqrt(3.0) * margin
     near = tree.query_ball_point(centres, reach)
-    shadows = _Shadows(points, segments, shadow_depth, own_shadow_depth, centres, reach)
+    steps = np.arange(1, int(np.floor(deepest / SHADOW_STEP + 1e-9)) + 1) * SHADOW_STEP
+    sources = np.flatnonzero(labels != -1) if len(steps) else np.zeros(0, np.int64)
+    if len(sources):  # only the points of segments hide space behind them (not the table's, id -1)
+        rays = points[sources] / np.maximum(np.linalg.norm(points[sources], axis=1, keepdims=True), 1e-300)
+        near_sources = cKDTree(points[sources]).query_ball_point(centres, reach + deepest)
+    hand = _HandTest(margin)
     for i in range(n):
         R, t = grasps.X[i, :3, :3], grasps.X[i, :3, 3]
-        p_G = (np.concatenate([points[near[i]], shadows.of(i, grasps.segment_ids[i])]) - t) @ R
-        for o in (commanded[i], gripper.MAX_OPENING):
-            if not gripper.points_in_hand(p_G, o, margin).any():
-                clear[i], opening[i] = True, o
-                break
-            if o >= gripper.MAX_OPENING:
-                break
+        p_G = (points[near[i]] - t) @ R
+        candidates = [p_G[hand.near(p_G, commanded[i])]]
+        if len(sources) and near_sources[i]:
+            # the hidden space behind each observed point of a segment: samples every SHADOW_STEP along its
+            # camera ray, as deep as its segment allows (the grasp's own segment or another one)
+            idx = np.asarray(near_sources[i], dtype=np.int64)
+            s_G = (points[sources[idx]] - t) @ R
+            depth = np.where(labels[sources[idx]] == grasps.segment_ids[i], own_shadow_depth, shadow_depth)
+            if segments is None:
+                depth[:] = own_shadow_depth
+            keep = np.flatnonzero((depth > 0) & hand.near(s_G, commanded[i], grow=depth))
+            if len(keep):
+                s_G, u_G, depth = s_G[keep], rays[idx[keep]] @ R, depth[keep]
+                for step in steps:
+                    deep = depth >= step - 1e-9
+                    if not deep.any():
+                        break
+                    q = s_G[deep] + step * u_G[deep]
+                    candidates.append(q[hand.near(q, commanded[i])])
+        o = hand.clear_at(np.concatenate(candidates), tuple(dict.fromkeys((commanded[i], gripper.MAX_OPENING))))
+        if o is not None:
+            clear[i], opening[i] = True, o
     normals = pca_normals(points, tree.query(grasps.contacts, k=k)[1])
     friction = np.abs(np.einsum("ni,ni->n", normals, grasps.X[:, :3, 1])) >= np.cos(np.arctan(mu))
     return CloudChecks(clear, opening, friction)
 
 
-class _Shadows:
-    """Points standing for the space hidden behind observed ones (C frame), each with its segment and depth,
-    gathered per grasp near its hand (``of``)."""
+class _HandTest:
+    """Point-in-hand tests in G for openings from a grasp's commanded one up to MAX_OPENING, boxes grown by
+    ``margin``. ``near`` is a cheap superset of the points any such box can hold (the palm's bounding box, and
+    the band the fingers sweep between the commanded opening and fully open), so that the exact box tests run
+    on few points: the object between the fingers and the space around the hand drop out first."""
 
-    def __init__(self, points: np.ndarray, segments: np.ndarray | None, depth: float, own_depth: float,
-                 centres: np.ndarray, reach: float):
-        self.depth, self.own_depth = depth, own_depth
-        self.all_own = segments is None
-        labels = np.zeros(len(points), np.int64) if segments is None else np.asarray(segments).astype(np.int64)
-        source = np.flatnonzero(labels != -1) if max(depth, own_depth) > 0 else np.zeros(0, int)
-        steps = np.arange(1, int(np.floor(max(depth, own_depth) / SHADOW_STEP + 1e-9)) + 1) * SHADOW_STEP
-        p = points[source]
-        r = np.linalg.norm(p, axis=1, keepdims=True)
-        r[r == 0] = 1.0
-        self.points = (p[None] * (1.0 + steps[:, None, None] / r[None])).reshape(-1, 3)
-        self.labels = np.tile(labels[source], len(steps))
-        self.depths = np.repeat(steps, len(source))
-        self.near = cKDTree(self.points).query_ball_point(centres, reach) if len(self.points) else None
+    def __init__(self, margin: float):
+        fully_open = gripper.hand_boxes(gripper.MAX_OPENING)
+        palm = [b for b in fully_open if b.name.startswith("palm")]
+        closed = [b for b in gripper.hand_boxes(0.0) if not b.name.startswith("palm")]
+        fingers = [b for b in fully_open if not b.name.startswith("palm")]
+        self.palm_lo = np.min([b.center - b.size / 2 for b in palm], axis=0) - margin
+        self.palm_hi = np.max([b.center + b.size / 2 for b in palm], axis=0) + margin
+        self.finger_x = max(abs(b.center[0]) + b.size[0] / 2 for b in fingers) + margin
+        self.finger_z = (min(b.center[2] - b.size[2] / 2 for b in fingers) - margin,
+                         max(b.center[2] + b.size[2] / 2 for b in fingers) + margin)
+        self.inner = min(abs(b.center[1]) - b.size[1] / 2 for b in closed) - margin  # at opening 0
+        self.outer = max(abs(b.center[1]) + b.size[1] / 2 for b in fingers) + margin  # fully open
+        self.margin = margin
+        self.palm_boxes = palm
 
-    def of(self, i: int, segment: int) -> np.ndarray:
-        if self.near is None:
-            return self.points
-        idx = np.asarray(self.near[i], dtype=np.int64)
-        own = True if self.all_own else self.labels[idx] == segment
-        keep = self.depths[idx] <= np.where(own, self.own_depth, self.depth) + 1e-9
-        return self.points[idx[keep]]
+    def near(self, p_G: np.ndarray, opening: float, grow: np.ndarray | float = 0.0) -> np.ndarray:
+        """(...,) mask of the points (..., 3) that a box may hold at an opening in [opening, MAX_OPENING], each
+        point's bounds grown by ``grow`` (a scalar or one value per point)."""
+        g = np.asarray(grow, dtype=np.float64)
+        x, y, z = p_G[..., 0], p_G[..., 1], p_G[..., 2]
+        lo, hi = self.palm_lo, self.palm_hi
+        in_palm = ((x >= lo[0] - g) & (x <= hi[0] + g) & (y >= lo[1] - g) & (y <= hi[1] + g)
+                   & (z >= lo[2] - g) & (z <= hi[2] + g))
+        ax, ay = np.abs(x), np.abs(y)
+        finger = ((ax <= self.finger_x + g) & (z >= self.finger_z[0] - g) & (z <= self.finger_z[1] + g)
+                  & (ay >= self.inner + opening / 2 - g) & (ay <= self.outer + g))
+        return in_palm | finger
+
+    def clear_at(self, p_G: np.ndarray, openings: tuple[float, ...]) -> float | None:
+        """The first of ``openings`` at which no point of ``p_G`` lies inside the hand, None if none."""
+        if not len(p_G):
+            return openings[0]
+        if any(b.contains(p_G, self.margin).any() for b in self.palm_boxes):
+            return None  # the palm does not move with the fingers
+        for o in openings:
+            if not any(b.contains(p_G, self.margin).any() for b in gripper.hand_boxes(o)
+                       if not b.name.startswith("palm")):
+                return o
+        return None

@@ -162,3 +162,51 @@ def test_obstacle_segments_below_minus_one_are_other_objects():
         segments = np.concatenate([np.zeros(len(target), int), np.full(len(neighbour), obstacle)])
         r = check_grasps(_side_grasp(0.04), points, segments=segments, shadow_depth=0.04, own_shadow_depth=0.01)
         assert not r.clear[0], obstacle
+
+
+def _brute_force_clear(grasps, points, segments, shadow_depth, own_shadow_depth, margin=0.003):
+    """The clearance check spelled out: every point and every hidden-space sample against the hand's boxes."""
+    from grasping.verify import SHADOW_STEP
+
+    labels = np.zeros(len(points), np.int64) if segments is None else segments
+    steps = np.arange(1, int(np.floor(max(shadow_depth, own_shadow_depth) / SHADOW_STEP + 1e-9)) + 1) * SHADOW_STEP
+    out = []
+    for i in range(len(grasps)):
+        own = labels == grasps.segment_ids[i] if segments is not None else np.ones(len(points), bool)
+        depth = np.where(own, own_shadow_depth, shadow_depth) * (labels != -1)
+        r = np.linalg.norm(points, axis=1)
+        hidden = [points[depth >= s - 1e-9] * (1 + s / r[depth >= s - 1e-9])[:, None] for s in steps]
+        p_G = (np.concatenate([points, *hidden]) - grasps.X[i, :3, 3]) @ grasps.X[i, :3, :3]
+        commanded = min(grasps.widths[i] + gripper.COMMAND_MARGIN, gripper.MAX_OPENING)
+        out.append(not gripper.points_in_hand(p_G, commanded, margin).any()
+                   or not gripper.points_in_hand(p_G, gripper.MAX_OPENING, margin).any())
+    return np.array(out)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_clearance_equals_the_brute_force_check(seed):
+    """Random clutter of blocks seen from a camera at the origin, random hands near it: the fast check
+    (ball queries, bounds first) decides exactly as testing every point and hidden sample."""
+    rng = np.random.default_rng(seed)
+    blocks = [_block(half=rng.uniform(0.01, 0.04, 3), centre=rng.uniform([-0.15, -0.15, 0.6], [0.15, 0.15, 0.8]),
+                     spacing=0.005) for _ in range(5)]
+    table = np.column_stack([rng.uniform(-0.3, 0.3, 2000), rng.uniform(-0.3, 0.3, 2000), np.full(2000, 0.85)])
+    points = np.concatenate([*blocks, table])
+    segments = np.concatenate([np.full(len(b), k - 2 if k > 1 else k) for k, b in enumerate(blocks)]
+                              + [np.full(len(table), -1)])
+    n = 40
+    X = np.tile(np.eye(4), (n, 1, 1))
+    for i in range(n):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        w, x, y, z = q
+        X[i, :3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
+        X[i, :3, 3] = points[rng.integers(len(points))] - D * X[i, :3, 2] + rng.normal(0, 0.01, 3)
+    grasps = GraspSet(X, rng.uniform(0.0, 0.08, n), np.ones(n), X[:, :3, 3] + D * X[:, :3, 2],
+                      rng.integers(0, 2, n), "C")
+    for segs, shadow, own in ((segments, 0.04, 0.01), (None, 0.0, 0.0), (None, 0.0, 0.02), (segments, 0.03, 0.0)):
+        fast = check_grasps(grasps, points, segments=segs, shadow_depth=shadow, own_shadow_depth=own).clear
+        np.testing.assert_array_equal(fast, _brute_force_clear(grasps, points, segs, shadow, own))
+        assert 0 < fast.sum() < n  # the random hands give both outcomes
