@@ -18,14 +18,13 @@ from pickplace.scenario import ScenarioError, check_generator_name, load_scenari
 
 
 def _run(args: argparse.Namespace) -> int:
-    from pydrake.geometry import Meshcat
-
     from pickplace.simulation import simulate
+    from pickplace.station import local_meshcat
 
     scenario = load_scenario(args.scenario)
     meshcat = None
     if args.meshcat:
-        meshcat = Meshcat()
+        meshcat = local_meshcat()
         print(f"Meshcat is live at {meshcat.web_url()}", flush=True)
     result = simulate(scenario, duration=args.duration, meshcat=meshcat, record=args.record,
                       progress=not args.quiet)

@@ -238,8 +238,8 @@ def run_scene(scene_path: Path, scene_index: int, generator: str, config: Experi
     meshcat = None
     clock = 0.0  # simulated time at which the next attempt starts (attempts follow each other when recording)
     if record_dir is not None:
-        from pydrake.geometry import Meshcat
-        meshcat = Meshcat()
+        from pickplace.station import local_meshcat
+        meshcat = local_meshcat()
         meshcat.StartRecording(frames_per_second=30.0, set_visualizations_while_recording=False)
     poses = done[-1]["poses_after"] if done else initial_poses(scenario)
     finished = {(r["target"], r["attempt"]) for r in done}

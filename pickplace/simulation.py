@@ -13,7 +13,7 @@ from pydrake.systems.framework import Context
 from tqdm import tqdm
 
 from pickplace.scenario import Scenario
-from pickplace.station import Station, make_station
+from pickplace.station import Station, local_meshcat, make_station
 
 log = logging.getLogger(__name__)
 
@@ -62,7 +62,7 @@ def simulate(scenario: Scenario, duration: float | None = None, meshcat: Meshcat
     if duration <= 0:
         raise ValueError(f"duration: expected > 0 s, got {duration}")
     if record is not None and meshcat is None:
-        meshcat = Meshcat()
+        meshcat = local_meshcat()
     t0 = time.perf_counter()
     station = make_station(scenario, meshcat=meshcat)
     simulator = Simulator(station.diagram)

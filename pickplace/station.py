@@ -19,6 +19,7 @@ Exported ports (stable names; `<cam>` is the camera's `config.name`):
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,6 +29,7 @@ from pydrake.geometry import (
     CollisionFilterDeclaration,
     MakeRenderEngineVtk,
     Meshcat,
+    MeshcatParams,
     RenderEngineVtkParams,
     SceneGraph,
 )
@@ -37,6 +39,7 @@ from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant
 from pydrake.multibody.tree import JointActuatorIndex, ModelInstanceIndex, PdControllerGains
 from pydrake.perception import BaseField, DepthImageToPointCloud
 from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
+from pydrake.lcm import DrakeLcm
 from pydrake.systems.sensors import ImageDepth32F, PixelType, RgbdSensor
 from pydrake.visualization import ApplyVisualizationConfig
 
@@ -301,6 +304,18 @@ def _add_camera(builder: DiagramBuilder, plant: MultibodyPlant, scene_graph: Sce
     return name
 
 
+@functools.cache
+def _in_process_lcm() -> DrakeLcm:
+    """The LCM that the visualisers publish on: in memory, for the life of the process (the publishers keep a
+    pointer to it), instead of the default UDP multicast to the local network."""
+    return DrakeLcm("memq://")
+
+
+def local_meshcat() -> Meshcat:
+    """A Meshcat server reachable from this machine only (127.0.0.1, the first free port from 7000)."""
+    return Meshcat(MeshcatParams(host="localhost"))
+
+
 def make_station(scenario: Scenario, meshcat: Meshcat | None = None, time_origin: float = 0.0) -> Station:
     """Builds the station diagram for `scenario`; visualises in `meshcat` when given.
 
@@ -354,7 +369,7 @@ def make_station(scenario: Scenario, meshcat: Meshcat | None = None, time_origin
     camera_names = [_add_camera(builder, plant, scene_graph, cam, scenario.random_seed, time_origin)
                     for cam in scenario.cameras]
     if meshcat is not None:
-        ApplyVisualizationConfig(scenario.visualization, builder, meshcat=meshcat)
+        ApplyVisualizationConfig(scenario.visualization, builder, meshcat=meshcat, lcm=_in_process_lcm())
         meshcat.SetCameraPose(scenario.viewer.eye, scenario.viewer.target)
     diagram = builder.Build()
     diagram.set_name("station")
