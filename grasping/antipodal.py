@@ -59,7 +59,8 @@ import numpy as np
 from scipy.spatial import ConvexHull, cKDTree
 
 from grasping import gripper
-from grasping.cloud import checked_cloud, estimate_normals, fit_plane, unit_vector, voxel_downsample
+from grasping.cloud import (checked_cloud, checked_seed, estimate_normals, fit_plane, has_distinct, unit_vector,
+                            voxel_downsample)
 from grasping.types import GraspSet
 
 _D = gripper.BASELINE_DEPTH
@@ -135,8 +136,9 @@ class AntipodalGenerator:
         obstacles and support only); without segments, on the points off the support plane. Sorted by
         score, at most ``max_grasps``. ``up_C`` (3,): the upward direction in C, if known (step 2)."""
         up = None if up_C is None else unit_vector(up_C, "up_C")
+        seed = checked_seed(seed)
         points, segs = checked_cloud(points_C, segments)
-        if len(points) < self.min_points:
+        if not has_distinct(points, self.min_points):
             return GraspSet.empty(frame)
         rng = np.random.default_rng(seed)
         parts = []

@@ -6,10 +6,17 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 
+MAX_COORDINATE = 1000.0
+"""Largest coordinate (m) a cloud may hold: beyond it the input is not metres from a camera."""
+DISTINCT_RESOLUTION = 1e-4
+"""Points closer than this (m, per axis) count as one when a generator counts the points it has."""
+
+
 def checked_cloud(points_C: np.ndarray, segments: np.ndarray | None = None
                   ) -> tuple[np.ndarray, np.ndarray | None]:
     """Validate a cloud (N, 3) and optional integer segment ids (N,); return the finite points (float64)
-    and their segments. Wrong shapes or types raise ValueError; NaN/inf points (missing depth) are dropped."""
+    and their segments. Wrong shapes or types and coordinates beyond ``MAX_COORDINATE`` raise ValueError;
+    NaN/inf points (missing depth) are dropped."""
     points = np.asarray(points_C)
     if points.ndim != 2 or points.shape[1] != 3:
         raise ValueError(f"points_C must have shape (N, 3), got {points.shape}")
@@ -17,6 +24,9 @@ def checked_cloud(points_C: np.ndarray, segments: np.ndarray | None = None
         raise ValueError(f"points_C must be real numbers, got dtype {points.dtype}")
     points = points.astype(np.float64)
     finite = np.isfinite(points).all(axis=1)
+    if finite.any() and np.abs(points[finite]).max() > MAX_COORDINATE:
+        raise ValueError(f"points_C holds coordinates up to {np.abs(points[finite]).max():.3g}; expected metres "
+                         f"within {MAX_COORDINATE:g} m of the camera")
     if segments is None:
         return points[finite], None
     segs = np.asarray(segments)
@@ -28,12 +38,39 @@ def checked_cloud(points_C: np.ndarray, segments: np.ndarray | None = None
 
 
 def unit_vector(v, name: str) -> np.ndarray:
-    """``v`` as a unit float64 vector (3,); a wrong shape, a non-finite or a zero vector raises ValueError
-    naming the argument ``name``."""
-    a = np.asarray(v, dtype=np.float64)
-    if a.shape != (3,) or not np.isfinite(a).all() or np.linalg.norm(a) < 1e-9:
+    """``v`` as a unit float64 vector (3,); anything but a finite non-zero 3-vector of numbers raises
+    ValueError naming the argument ``name``."""
+    try:
+        a = np.asarray(v, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a finite non-zero 3-vector, got {v!r}") from None
+    if a.shape != (3,) or not np.isfinite(a).all() or np.abs(a).max() < 1e-9:
         raise ValueError(f"{name} must be a finite non-zero 3-vector, got {v!r}")
+    a = a / np.abs(a).max()  # no overflow in the norm of huge components
     return a / np.linalg.norm(a)
+
+
+def checked_seed(seed) -> int:
+    """``seed`` as an int; anything but an integer >= 0 raises ValueError naming ``seed``."""
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    return int(seed)
+
+
+def has_distinct(points: np.ndarray, count: int, sample: int = 20000) -> bool:
+    """Whether ``points`` (N, 3) hold at least ``count`` points that differ by ``DISTINCT_RESOLUTION`` or more
+    (a seeded sample of ``sample`` is counted first; the whole cloud only when the sample falls short)."""
+    if len(points) < count:
+        return False
+    subset = points
+    if len(points) > sample:
+        subset = points[np.random.default_rng(0).choice(len(points), sample, replace=False)]
+    for cloud in (subset, points):
+        if len(np.unique(np.floor(cloud / DISTINCT_RESOLUTION).astype(np.int64), axis=0)) >= count:
+            return True
+        if cloud is points:
+            break
+    return False
 
 
 def up_in_camera(R_WC) -> np.ndarray:

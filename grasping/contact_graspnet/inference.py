@@ -37,7 +37,7 @@ import numpy as np
 import torch
 
 from grasping import gripper
-from grasping.cloud import checked_cloud, unit_vector, voxel_downsample
+from grasping.cloud import checked_cloud, checked_seed, has_distinct, unit_vector, voxel_downsample
 from grasping.contact_graspnet import ops
 from grasping.contact_graspnet import representation as rep
 from grasping.contact_graspnet.model import ContactGraspNet
@@ -200,6 +200,7 @@ class ContactGraspNetGenerator:
         leaves it out. The result is sorted by score, highest first.
         """
         up = None if up_C is None else unit_vector(up_C, "up_C")
+        seed = checked_seed(seed)
         points, segs = checked_cloud(points_C, segments)
         local = self.local_regions if local_regions is None else bool(local_regions)
         if local_regions and segs is None:
@@ -214,7 +215,7 @@ class ContactGraspNetGenerator:
             for centre, half in cubes:
                 near |= np.all(np.abs(points - centre) <= half + CHECK_REACH, axis=1)
             points, segs = points[near], segs[near]
-        if len(points) < self.min_points:
+        if not has_distinct(points, self.min_points):
             return GraspSet.empty(frame)
         if segs is None or not local:
             grasps, idx, _ = self.run_network(points, seed)
