@@ -39,6 +39,7 @@ bench: $(STAMP)
 	$(BIN)/python -m pickplace.bench
 	$(BIN)/python -m pickplace.bench_planning
 	$(BIN)/python -m grasping.bench
+	$(BIN)/python -m grasping.bench_predict
 	$(BIN)/python -m grasping.bench_service
 
 clean:
