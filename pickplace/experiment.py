@@ -14,6 +14,7 @@ JSONL file, including the object poses it left behind; rerunning resumes from th
 
 import json
 import logging
+import math
 import subprocess
 import time
 from dataclasses import dataclass, field
@@ -297,10 +298,25 @@ def finished_attempts(out_dir: Path) -> int:
     return sum(len(read_results(f)) for f in sorted((Path(out_dir) / "attempts").glob("*.jsonl")))
 
 
+def json_line(row: dict) -> str:
+    """``row`` as one line of strict JSON: NaN and inf (values not measured, e.g. the hand's width after a lift
+    that never happened) become null, which every JSON parser reads."""
+    def finite(value):
+        if isinstance(value, float) and not math.isfinite(value):
+            return None
+        if isinstance(value, dict):
+            return {k: finite(v) for k, v in value.items()}
+        if isinstance(value, (list, tuple)):
+            return [finite(v) for v in value]
+        return value
+
+    return json.dumps(finite(row), allow_nan=False) + "\n"
+
+
 def append_result(path: Path, row: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "a") as f:
-        f.write(json.dumps(row) + "\n")
+        f.write(json_line(row))
         f.flush()
 
 
@@ -335,7 +351,7 @@ def run_experiment(experiment_path: Path, generator: str, out_dir: Path, workers
             bar.update(1)
     rows = [r for p in scenes for r in read_results(out_dir / "attempts" / f"{p.stem}.jsonl")]
     merged = out_dir / "attempts.jsonl"
-    merged.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    merged.write_text("".join(json_line(r) for r in rows))
     earlier = sorted({r.get("commit", "") for r in rows} - {commit})
     if earlier:
         log.warning("%s: %s holds attempts of other code versions too: %s (now %s)", generator, merged,

@@ -35,6 +35,11 @@ def test_protocol_and_results_file(smoke_run):
     out, rows = smoke_run
     lines = (out / "attempts.jsonl").read_text().splitlines()
     assert [json.loads(x) for x in lines] == rows
+
+    def strict(constant):  # NaN, Infinity: not JSON, refused by strict parsers
+        raise ValueError(f"not JSON: {constant}")
+
+    assert [json.loads(x, parse_constant=strict) for x in lines] == rows
     targets = ["tomato_soup_can", "sugar_box"]
     assert {r["target"] for r in rows} == set(targets)
     for target in targets:
@@ -160,3 +165,11 @@ def test_replay_of_the_recorded_run_reproduces_it(smoke_run, repo, tmp_path):
     summary = json.loads((tmp_path / "replay" / "summary.json").read_text())
     assert summary["same_cause"] == len(firsts) and summary["only_recorded"] == summary["only_replayed"] == 0
     assert replay(experiment, out, "antipodal", tmp_path / "replay", executor="serial") == replayed  # resumes
+
+
+def test_rows_are_strict_json():
+    from pickplace.experiment import json_line
+
+    line = json_line({"a": float("nan"), "b": [1.0, float("inf")], "c": {"d": -float("inf")}, "e": 2})
+    assert line.endswith("\n") and "NaN" not in line and "Infinity" not in line
+    assert json.loads(line) == {"a": None, "b": [1.0, None], "c": {"d": None}, "e": 2}
