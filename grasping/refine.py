@@ -116,7 +116,7 @@ def _cluster(y: np.ndarray, start: float, max_gap: float) -> tuple[float, float]
 
 
 def seat_grasps(grasps: GraspSet, points: np.ndarray, segments: np.ndarray | None = None, seat: float = 0.015,
-                max_slide: float = 0.02, tries: int = 3) -> GraspSet:
+                max_slide: float = 0.02, tries: int = 3, tree: cKDTree | None = None) -> GraspSet:
     """``grasps`` slid along their approach (z of G) so that their pad centres lie at least ``seat`` (m)
     beyond the nearest observed point of their object between the fingers (|x| <= FINGER_HALF_DEPTH,
     |y| <= width / 2 + 5 mm, from the palm to the pad tips), by at most ``max_slide`` (m).
@@ -124,7 +124,8 @@ def seat_grasps(grasps: GraspSet, points: np.ndarray, segments: np.ndarray | Non
     ``points`` (N, 3) in the grasps' frame; with ``segments`` (N,) a grasp looks only at its own segment
     (as :func:`refine_widths`). The slide is tried at full length, then in ``tries`` equal steps shorter;
     the longest at which the hand is clear of ``points`` (:func:`grasping.verify.check_grasps`) is kept,
-    none if it is clear at none. Widths, scores, contacts, rotations and order are unchanged.
+    none if it is clear at none. Widths, scores, contacts, rotations and order are unchanged. ``tree``: a
+    ``cKDTree(points)`` the caller already has.
     """
     if seat < 0 or max_slide < 0 or tries < 1:
         raise ValueError(f"need seat >= 0, max_slide >= 0 and tries >= 1, got {seat}, {max_slide}, {tries}")
@@ -135,11 +136,11 @@ def seat_grasps(grasps: GraspSet, points: np.ndarray, segments: np.ndarray | Non
     need = np.zeros(len(grasps))
     radius = float(np.hypot(gripper.MAX_OPENING / 2 + 0.005 + FINGER_HALF_DEPTH, FINGER_Z[1]))
     for i in range(len(grasps)):
-        tree, P = clouds.of(grasps.segment_ids[i])
+        own_tree, P = clouds.of(grasps.segment_ids[i])
         if len(P) == 0:
             continue
         R, t = grasps.X[i, :3, :3], grasps.X[i, :3, 3]
-        idx = tree.query_ball_point(t + FINGER_Z[1] / 2 * R[:, 2], radius)
+        idx = own_tree.query_ball_point(t + FINGER_Z[1] / 2 * R[:, 2], radius)
         if not idx:
             continue
         p_G = (P[idx] - t) @ R
@@ -156,7 +157,9 @@ def seat_grasps(grasps: GraspSet, points: np.ndarray, segments: np.ndarray | Non
         idx = np.flatnonzero(todo)
         moved = X[idx].copy()
         moved[:, :3, 3] += (slide[idx] * k / tries)[:, None] * moved[:, :3, 2]
-        clear = check_grasps(dataclasses.replace(grasps.select(idx), X=moved), points).clear
+        if tree is None:
+            tree = cKDTree(points)
+        clear = check_grasps(dataclasses.replace(grasps.select(idx), X=moved), points, tree=tree).clear
         X[idx[clear]] = moved[clear]
         todo[idx[clear]] = False
     return dataclasses.replace(grasps, X=X)

@@ -65,11 +65,13 @@ SHADOW_STEP = 0.005
 
 def check_grasps(grasps: GraspSet, points: np.ndarray, opening_margin: float = gripper.COMMAND_MARGIN,
                  margin: float = 0.003, mu: float = FRICTION, k: int = 16, segments: np.ndarray | None = None,
-                 shadow_depth: float = 0.0, own_shadow_depth: float = 0.0) -> CloudChecks:
+                 shadow_depth: float = 0.0, own_shadow_depth: float = 0.0, tree: cKDTree | None = None
+                 ) -> CloudChecks:
     """Run both checks (module docstring) for ``grasps`` on the finite cloud ``points`` (M, 3), metres.
 
     ``segments`` (M,): integer ids, -1 = none (no shadow); the grasps' ``segment_ids`` say which is their own.
-    Without segments every point counts as the grasp's own (``own_shadow_depth``). Depths in metres."""
+    Without segments every point counts as the grasp's own (``own_shadow_depth``). Depths in metres.
+    ``tree``: a ``cKDTree(points)`` the caller already has (several checks of one cloud build it once)."""
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if opening_margin < 0 or margin < 0 or mu <= 0 or k < 3:
         raise ValueError(f"need opening_margin >= 0, margin >= 0, mu > 0 and k >= 3; got {opening_margin}, "
@@ -83,7 +85,10 @@ def check_grasps(grasps: GraspSet, points: np.ndarray, opening_margin: float = g
     clear, opening = np.zeros(n, bool), np.full(n, np.nan)
     if n == 0 or len(points) < k:
         return CloudChecks(clear, opening, np.zeros(n, bool))
-    tree = cKDTree(points)
+    if tree is None:
+        tree = cKDTree(points)
+    elif tree.n != len(points):
+        raise ValueError(f"tree holds {tree.n} points, the cloud {len(points)}")
     commanded = np.clip(grasps.widths + opening_margin, 0.0, gripper.MAX_OPENING)
     centres = grasps.X[:, :3, 3] + _REACH_Z * grasps.X[:, :3, 2]
     labels = np.zeros(len(points), np.int64) if segments is None else np.asarray(segments).astype(np.int64)

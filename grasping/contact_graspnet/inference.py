@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from scipy.spatial import cKDTree
 
 from grasping import gripper
 from grasping.cloud import checked_cloud, checked_seed, has_distinct, unit_vector, voxel_downsample
@@ -241,11 +242,12 @@ class ContactGraspNetGenerator:
         if up is not None and self.reorient > 0 and len(grasps):
             extra = [tilted_towards(levelled(grasps, up, self.level), -up, self.reorient)] if self.level > 0 else []
             grasps = GraspSet.concatenate([grasps, tilted_towards(grasps, -up, self.reorient), *extra])
+        tree = cKDTree(points) if (self.seat_depth > 0 or self.cloud_check) and len(grasps) else None
         if self.seat_depth > 0:
-            grasps = seat_grasps(grasps, points, segs, seat=self.seat_depth)
+            grasps = seat_grasps(grasps, points, segs, seat=self.seat_depth, tree=tree)
         if self.cloud_check and len(grasps):
             checks = check_grasps(grasps, points, segments=segs, shadow_depth=self.shadow_depth,
-                                  own_shadow_depth=self.own_shadow_depth)
+                                  own_shadow_depth=self.own_shadow_depth, tree=tree)
             failed = (~checks.clear).astype(int) + (~checks.friction).astype(int)
             grasps = dataclasses.replace(grasps, scores=grasps.scores * CHECK_PENALTY ** failed)
         if up is not None and self.top_down_weight > 0 and len(grasps):
