@@ -58,16 +58,17 @@ train: $(STAMP)
 	$(BIN)/python -m grasping.train --config grasping/configs/cpu_small.yaml
 
 # The long run towards real objects (grasping/configs/real_mixed.yaml), resumed from its committed folder
-# models/contact_graspnet/runs/real_mixed: annotations and the mixed-layout scenes are made (or completed) first;
-# training starts once TRAIN_REAL_MIN scenes exist and picks up the rest as the generator writes them.
+# models/contact_graspnet/runs/real_mixed: the validation scenes and the first TRAIN_REAL_MIN training scenes are
+# made (or completed) first, each annotating the objects it uses; training then starts and picks up the rest of
+# the scenes as the generator writes them.
 TRAIN_REAL_SCENES ?= 2000
 TRAIN_REAL_MIN ?= 40
+MIXED := --layout mixed --annotate-missing
 train-real: $(STAMP)
-	$(GEN) annotate --split train --count 1200 --workers 2
-	$(GEN) annotate --split heldout --count 150 --workers 2
-	$(GEN) scenes --split heldout --objects 150 --count 40 --layout mixed --out .cache/grasping/datasets/heldout_mixed --workers 2
-	$(GEN) scenes --split train --objects 1200 --count $(TRAIN_REAL_MIN) --layout mixed --out .cache/grasping/datasets/train_mixed --workers 2
-	$(GEN) scenes --split train --objects 1200 --count $(TRAIN_REAL_SCENES) --layout mixed --out .cache/grasping/datasets/train_mixed > .cache/grasping/train_mixed_scenes.log 2>&1 & \
+	mkdir -p .cache/grasping
+	$(GEN) scenes --split heldout --objects 150 --count 40 $(MIXED) --out .cache/grasping/datasets/heldout_mixed --workers 2
+	$(GEN) scenes --split train --objects 1200 --count $(TRAIN_REAL_MIN) $(MIXED) --out .cache/grasping/datasets/train_mixed --workers 2
+	$(GEN) scenes --split train --objects 1200 --count $(TRAIN_REAL_SCENES) $(MIXED) --out .cache/grasping/datasets/train_mixed > .cache/grasping/train_mixed_scenes.log 2>&1 & \
 	  $(BIN)/python -m grasping.train --config grasping/configs/real_mixed.yaml; wait
 
 # The learned re-scorer (grasping.rescore) on the shipped network's grasps; needs train-data.

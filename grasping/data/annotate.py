@@ -24,6 +24,7 @@ Annotations are cached as ``<cache>/annotations/<object-id>.npz`` (all candidate
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -75,7 +76,7 @@ class Annotation:
     def save(self, path: str | Path) -> Path:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp.npz")
+        tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")  # workers may annotate the same object
         np.savez_compressed(tmp, version=ANNOTATION_VERSION, **{f.name: getattr(self, f.name) for f in fields(self)})
         tmp.replace(path)
         return path

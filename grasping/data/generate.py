@@ -103,7 +103,8 @@ def cmd_scenes(a) -> int:
     n_objects = a.objects if a.objects is not None else (0 if a.meshes else 1000)
     generate_dataset(Path(a.out), split=a.split, n_objects=n_objects, n_scenes=a.count, n_views=a.views,
                      seed=a.seed, cache=a.cache, executor=a.executor, workers=a.workers,
-                     address=a.ray_address, n_store=a.points, meshes=a.meshes, layout=a.layout)
+                     address=a.ray_address, n_store=a.points, meshes=a.meshes, layout=a.layout,
+                     annotate_missing=a.annotate_missing)
     return 0
 
 
@@ -147,6 +148,9 @@ def main(argv: list[str] | None = None) -> int:
                            help="clutter: 8-12 objects, the paper's views; mixed: single objects, sparse and "
                                 "cluttered tables at a user's camera distances, half the views cropped to an "
                                 "object's local region (grasping.data.scenes.LAYOUTS)")
+            s.add_argument("--annotate-missing", action="store_true",
+                           help="annotate the objects a scene uses that are not annotated yet, in the scene's worker "
+                                "(no need to annotate the whole pool first; the same scenes)")
             s.add_argument("--out", required=True)
         else:
             s.add_argument("--objects", type=int, default=40)

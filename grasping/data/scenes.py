@@ -32,6 +32,7 @@ from grasping.data.annotate import (
     DEFAULT_CACHE,
     Annotation,
     MeshQuery,
+    annotate_cached,
     annotation_path,
     cached_object,
     hand_collision,
@@ -74,7 +75,11 @@ def _object_data_cached(oid: str, cache: str):
 
 @functools.lru_cache(maxsize=2048)
 def _annotation(oid: str, cache: str) -> Annotation:
-    return Annotation.load(annotation_path(oid, cache)).positives()
+    """The object's positive grasps; an object not annotated yet is annotated first (``annotate_missing``)."""
+    path = annotation_path(oid, cache)
+    if not path.is_file():
+        annotate_cached(oid, cache)
+    return Annotation.load(path).positives()
 
 
 def _footprint(vertices_W: np.ndarray) -> np.ndarray:
@@ -324,35 +329,38 @@ def _scene_task(args):
 SPLIT_SEED = {"train": 11, "heldout": 22, "test": 33}
 
 
-def dataset_pool(split: str, n_objects: int, cache: str | Path = DEFAULT_CACHE, meshes: bool = False) -> list[str]:
-    """Ids of objects 0..n-1 of ``split`` that have an annotation (objects without positives stay in the pool
-    as clutter), then, with ``meshes``, the annotated meshes imported into ``cache``."""
+def dataset_pool(split: str, n_objects: int, cache: str | Path = DEFAULT_CACHE, meshes: bool = False,
+                 annotated_only: bool = True) -> list[str]:
+    """Ids of objects 0..n-1 of ``split`` (objects without positives stay in the pool as clutter), then, with
+    ``meshes``, the meshes imported into ``cache``; with ``annotated_only``, only those annotated already."""
     ids = [object_id(split, i) for i in range(n_objects)]
     if meshes:
         ids += imported_mesh_ids(mesh_dir(cache))
-    return [oid for oid in ids if annotation_path(oid, cache).is_file()]
+    return [oid for oid in ids if not annotated_only or annotation_path(oid, cache).is_file()]
 
 
 def generate_dataset(out: Path, split: str = "train", n_objects: int = 1000, n_scenes: int = 1000,
                      n_views: int = 4, seed: int = 0, cache: str | Path = DEFAULT_CACHE, executor: str = "local",
                      workers: int = 1, address: str | None = None, n_store: int = 20000,
-                     meshes: bool = False, layout: str = "clutter") -> dict:
+                     meshes: bool = False, layout: str = "clutter", annotate_missing: bool = False) -> dict:
     """Write scenes 0..n_scenes-1 of a dataset folder (existing scene files are kept: resumable). The object
     pool is objects 0..n_objects-1 of ``split`` and, with ``meshes``, every mesh imported into ``cache``
-    (``python -m grasping.data.generate import-meshes``)."""
+    (``python -m grasping.data.generate import-meshes``). Without ``annotate_missing`` every object of the pool
+    must be annotated first (``generate annotate``); with it, each scene annotates the objects it uses that are
+    not (the same scenes, made without waiting for the whole pool)."""
     from tqdm import tqdm
 
     from grasping.parallel import map_tasks
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    pool = dataset_pool(split, n_objects, cache, meshes)
+    pool = dataset_pool(split, n_objects, cache, meshes, annotated_only=not annotate_missing)
     imported = imported_mesh_ids(mesh_dir(cache)) if meshes else []
     if meshes and not imported:
         raise RuntimeError(f"no meshes imported into {mesh_dir(cache)}: run `python -m grasping.data.generate "
                            "import-meshes DIR` first")
     missing = [oid for oid in imported if not annotation_path(oid, cache).is_file()]
-    if missing:
+    if missing and not annotate_missing:
         raise RuntimeError(f"{len(missing)} imported meshes are not annotated ({', '.join(missing[:3])}): run "
                            "`python -m grasping.data.generate annotate --meshes` first")
     if len(pool) - len(imported) < n_objects:

@@ -2,6 +2,7 @@
 with the station camera's intrinsics and noise, per-point labels within the 5 mm contact radius."""
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -182,3 +183,28 @@ def test_a_dataset_of_another_layout_is_not_resumed(tiny, tmp_path):
     assert json.loads((tmp_path / "dataset.json").read_text())["layout"] == "mixed"
     with pytest.raises(ValueError, match="layout='mixed', not 'clutter'"):
         S.generate_dataset(tmp_path, "train", n_objects=12, n_scenes=1, n_views=1, n_store=1024, cache=cache)
+
+
+def test_scenes_annotate_missing_objects_and_match_annotating_first(tmp_path):
+    """`scenes --annotate-missing` in an empty cache annotates what its scenes use and writes the same scene as
+    annotating the whole pool first; without the flag an unannotated pool is an error."""
+    from grasping.data.annotate import annotate_cached, annotation_path
+    from grasping.data.objects import object_id
+
+    lazy_cache, eager_cache = tmp_path / "lazy", tmp_path / "eager"
+    with pytest.raises(RuntimeError, match="annotate --split train --count 3"):
+        S.generate_dataset(tmp_path / "refused", n_objects=3, n_scenes=1, cache=lazy_cache, executor="serial",
+                           n_store=2048, layout="mixed")
+    S.generate_dataset(tmp_path / "a", n_objects=3, n_scenes=1, n_views=1, cache=lazy_cache, executor="serial",
+                       n_store=2048, layout="mixed", annotate_missing=True)
+    made = [i for i in range(3) if annotation_path(object_id("train", i), lazy_cache).is_file()]
+    assert made  # the scene's objects, annotated on the way
+    shutil.copytree(lazy_cache, eager_cache)  # the same annotations; the objects no scene used are made now
+    for i in range(3):
+        annotate_cached(object_id("train", i), eager_cache)
+    S.generate_dataset(tmp_path / "b", n_objects=3, n_scenes=1, n_views=1, cache=eager_cache, executor="serial",
+                       n_store=2048, layout="mixed")
+    a, b = np.load(tmp_path / "a" / "scene_000000.npz"), np.load(tmp_path / "b" / "scene_000000.npz")
+    assert sorted(a.files) == sorted(b.files)
+    for key in a.files:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
