@@ -234,6 +234,7 @@ def run_scene(scene_path: Path, scene_index: int, generator: str, config: Experi
     the code's `commit`."""
     scenario = load_scenario(scene_path)
     scene_name = scene_path.stem
+    drop_torn_tail(results)
     done = [r for r in read_results(results) if r["scene"] == scene_name]
     generate = None
     meshcat = None
@@ -290,6 +291,29 @@ def read_results(path: Path) -> list[dict]:
             except json.JSONDecodeError as e:
                 raise ValueError(f"{path}:{i + 1}: not a JSON line ({e}); remove the broken line to resume") from None
     return rows
+
+
+def drop_torn_tail(path: Path) -> bool:
+    """Remove a last line that an interrupted append left unfinished (no newline, not JSON), so that a resumed
+    run redoes that attempt; True if one was removed. Broken lines elsewhere are left for read_results to
+    report."""
+    path = Path(path)
+    if not path.is_file():
+        return False
+    data = path.read_bytes()
+    if not data or data.endswith(b"\n"):
+        return False
+    start = data.rfind(b"\n") + 1
+    try:
+        json.loads(data[start:])
+        return False  # complete, only its newline is missing
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        pass
+    with open(path, "r+b") as f:
+        f.truncate(start)
+    log.warning("%s: dropped an unfinished last line (%d bytes) left by an interrupted run; that attempt is redone",
+                path, len(data) - start)
+    return True
 
 
 def finished_attempts(out_dir: Path) -> int:

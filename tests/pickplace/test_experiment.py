@@ -173,3 +173,18 @@ def test_rows_are_strict_json():
     line = json_line({"a": float("nan"), "b": [1.0, float("inf")], "c": {"d": -float("inf")}, "e": 2})
     assert line.endswith("\n") and "NaN" not in line and "Infinity" not in line
     assert json.loads(line) == {"a": None, "b": [1.0, None], "c": {"d": None}, "e": 2}
+
+
+def test_a_torn_last_line_is_dropped_on_resume(tmp_path):
+    from pickplace.experiment import drop_torn_tail, json_line, read_results
+
+    path = tmp_path / "scene.jsonl"
+    path.write_text(json_line({"attempt": 1}) + '{"attempt": 2, "targ')  # killed in the middle of an append
+    assert drop_torn_tail(path) and read_results(path) == [{"attempt": 1}]
+    assert not drop_torn_tail(path)  # nothing more to drop
+    path.write_text(json_line({"attempt": 1}) + '{"attempt": 2}')  # complete, only the newline missing
+    assert not drop_torn_tail(path) and len(read_results(path)) == 2
+    path.write_text('{"broken\n' + json_line({"attempt": 2}))  # a broken line inside is still an error
+    assert not drop_torn_tail(path)
+    with pytest.raises(ValueError, match="scene.jsonl:1: not a JSON line"):
+        read_results(path)
