@@ -71,7 +71,10 @@ class ContactGraspNetGenerator:
 
     ``voxel`` (m): the steps after the network (width refinement, seating, cloud check, re-scorer) read the
     cloud (after any local-region crop) reduced to the centroid of each occupied voxel per segment, so that
-    their cost is bounded by the surface in view, not by the camera's resolution; 0 keeps every point.
+    their cost is bounded by the surface in view, not by the camera's resolution; 0 keeps every point. 3 mm by
+    default: on the tune split's 48 single-object views the top-1 outcome of every view is the same as with
+    every point, on 150 objects of the procedural held-out mixed scenes 2 gained / 2 lost (analytic top-1 50.0 %
+    both), at 2-3x less time on full frames (model card, BENCHMARKS "predict() end to end").
 
     ``forward_passes`` (the public release's option of the same name): the network runs on that many
     independent resamplings of the cloud in one batch and the raw predictions are pooled before selection,
@@ -125,7 +128,7 @@ class ContactGraspNetGenerator:
                  cloud_check: bool = True, top_down_weight: float = 2.0,
                  reorient: float = float(np.radians(60.0)), keep_best: int = 20, seat_depth: float = 0.015,
                  level: float = float(np.radians(30.0)), shadow_depth: float = 0.04, own_shadow_depth: float = 0.01,
-                 rescorer=None, local_regions: bool = False, voxel: float = 0.0,
+                 rescorer=None, local_regions: bool = False, voxel: float = 0.003,
                  width_quantile: float | None = None):
         if not 0.0 <= fallback_threshold <= score_threshold <= 1.0:
             raise ValueError("need 0 <= fallback_threshold <= score_threshold <= 1, got "

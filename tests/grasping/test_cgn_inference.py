@@ -201,7 +201,8 @@ def test_cloud_check_ranks_down_the_grasps_the_cloud_rules_out(scene_cloud):
     segs = scene_cloud.segments.copy()
     segs[segs == 0] = -1
     raw = _gen(net).predict(scene_cloud.points_C, segments=segs, seed=2)
-    checked = ContactGraspNetGenerator(net, seat_depth=0.0).predict(scene_cloud.points_C, segments=segs, seed=2)
+    checked = ContactGraspNetGenerator(net, seat_depth=0.0, voxel=0.0).predict(  # the check on every point
+        scene_cloud.points_C, segments=segs, seed=2)
     gen = ContactGraspNetGenerator(net, seat_depth=0.0)
     r = check_grasps(raw, scene_cloud.points_C, segments=segs, shadow_depth=gen.shadow_depth,
                      own_shadow_depth=gen.own_shadow_depth)
