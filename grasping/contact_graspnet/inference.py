@@ -69,7 +69,7 @@ class ContactGraspNetGenerator:
     ``width_quantile``: None reads each grasp's width off its most confident width bin (the paper); a value
     in (0, 1) reads the upper quantile of the width bins' belief (:func:`representation.widths_from_logits`).
 
-    ``voxel`` (m): the steps after the network (width refinement, seating, cloud check, re-scorer) read the
+    ``voxel`` (m): the steps after the network (width refinement, seating, cloud check; not the re-scorer) read the
     cloud (after any local-region crop) reduced to the centroid of each occupied voxel per segment, so that
     their cost is bounded by the surface in view, not by the camera's resolution; 0 keeps every point. 3 mm by
     default: on the tune split's 48 single-object views the top-1 outcome of every view is the same as with
@@ -233,6 +233,7 @@ class ContactGraspNetGenerator:
             grasps, idx, region = self.run_network(points, seed, [regions[k] for k in keep])
             own = np.array([targets[k] for k in keep])[region]
             raw = [self.candidates(grasps, np.where(segs[idx] == own, own, -1), True, frame)]
+        seen, seen_segs = points, segs  # the re-scorer reads every point, as it was trained
         if self.voxel > 0:  # the network sampled the points as seen; the steps after it read a voxel grid
             points, segs, _ = voxel_downsample(points, self.voxel, segs)
         raw = [r for r in raw if len(r)]
@@ -258,7 +259,7 @@ class ContactGraspNetGenerator:
             w = self.top_down_weight
             grasps = dataclasses.replace(grasps, scores=grasps.scores * (1 + w * down) / (1 + w))
         if self.rescorer is not None:
-            grasps = self.rescorer.rescore(grasps, points, segs, up)
+            grasps = self.rescorer.rescore(grasps, seen, seen_segs, up)
         return grasps.sorted_by_score()
 
     def run_network(self, points: np.ndarray, seed: int, regions: list[np.ndarray] | None = None
