@@ -17,6 +17,7 @@ exist.
 """
 import dataclasses
 import difflib
+import math
 import re
 import typing
 from dataclasses import dataclass, field
@@ -284,7 +285,29 @@ class Scenario:
 
 
 class _TagTolerantLoader(yaml.SafeLoader):
-    """Reads Drake's YAML tags (!Rpy, !FovDegrees, ...) as a mapping with a `_tag` entry."""
+    """Reads Drake's YAML tags (!Rpy, !FovDegrees, ...) as a mapping with a `_tag` entry; reads numbers as
+    YAML 1.2 and Drake do (``1e-3`` is a number); refuses a key given twice in one mapping."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            if isinstance(key, typing.Hashable) and key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"key {key!r} is given twice (lines {seen[key] + 1} and "
+                    f"{key_node.start_mark.line + 1}); each key may appear once", key_node.start_mark)
+            if isinstance(key, typing.Hashable):
+                seen[key] = key_node.start_mark.line
+        return super().construct_mapping(node, deep=deep)
+
+
+# PyYAML follows YAML 1.1, where 1e-3 (no dot) is a string; Drake's parser and YAML 1.2 read it as a number.
+_TagTolerantLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"))
+MAX_YAML_VALUES = 200_000
+"""Values a scenario or experiment file may hold once its aliases are expanded (a guard against alias bombs)."""
 
 
 def _construct_tagged(loader, tag_suffix, node):
@@ -314,6 +337,24 @@ def _schema_fields(schema) -> dict[str, typing.Any] | None:
 
 def _type_name(tp) -> str:
     return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
+
+
+def _check_finite(value, where: str, errors: list[str], budget: list[int]) -> None:
+    """Appends to `errors` every NaN or infinite number in the raw YAML `value` (no field of a scenario takes
+    one: `.inf` would never end, `.nan` passes every `x <= 0` check); stops past MAX_YAML_VALUES values."""
+    stack = [(value, where)]
+    while stack:
+        item, at = stack.pop()
+        budget[0] -= 1
+        if budget[0] < 0:
+            errors.append(f"more than {MAX_YAML_VALUES} values once YAML aliases are expanded; write the values out")
+            return
+        if isinstance(item, float) and not math.isfinite(item):
+            errors.append(f"{at or 'value'}: expected a finite number, got {item!r}")
+        elif isinstance(item, dict):
+            stack.extend((v, f"{at + '.' if at else ''}{k}") for k, v in item.items() if k != "_tag")
+        elif isinstance(item, list):
+            stack.extend((v, f"{at}[{i}]") for i, v in enumerate(item))
 
 
 def _check(value, tp, where: str, errors: list[str]) -> None:
@@ -379,11 +420,22 @@ def load_typed_yaml(path: str | Path, schema, what: str = "scenario"):
     try:
         raw = yaml.load(path.read_text(), Loader=_TagTolerantLoader)
     except yaml.YAMLError as e:
-        raise ScenarioError(f"{path}: not valid YAML: {e}") from None
+        mark = getattr(e, "problem_mark", None)
+        where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
+        problem = getattr(e, "problem", None) or str(e)
+        raise ScenarioError(f"{path}: not valid YAML: {' '.join(str(problem).split())}{where}") from None
+    except RecursionError:
+        raise ScenarioError(f"{path}: not valid here: nested too deeply (a {what} is a few levels deep)") from None
     if not isinstance(raw, dict):
-        raise ScenarioError(f"{path}: expected a mapping of {what} keys at the top level, got {raw!r}")
+        raise ScenarioError(f"{path}: expected a mapping of {what} keys at the top level, got {raw!r}"[:300])
     errors: list[str] = []
-    _check(raw, schema, "", errors)
+    _check_finite(raw, "", errors, [MAX_YAML_VALUES])
+    if errors:
+        raise ScenarioError(f"{path}: " + "; ".join(errors[:5]))
+    try:
+        _check(raw, schema, "", errors)
+    except RecursionError:
+        errors.append(f"nested too deeply (a {what} is a few levels deep)")
     if errors:
         raise ScenarioError(f"{path}: " + "; ".join(errors))
     try:

@@ -166,3 +166,27 @@ def test_grasp_generator_defaults_match_the_generator():
     assert np.radians(config.reorient_deg) == pytest.approx(own["reorient"])
     assert np.radians(config.level_deg) == pytest.approx(own["level"])
     assert list(config.region_edge) == list(own["region_edge"])
+
+
+@pytest.mark.parametrize("text, expected", [
+    ("simulation_duration: .inf\n", "simulation_duration: expected a finite number, got inf"),
+    ("simulation_duration: .nan\n", "simulation_duration: expected a finite number, got nan"),
+    ("simulation_duration: 1e400\n", "simulation_duration: expected a finite number, got inf"),
+    ("bin:\n  X_WB:\n    translation: [-.inf, 0.2, 0]\n", "bin.X_WB.translation[0]: expected a finite number"),
+    ("robot: {initial_hand_width: 0.05}\nrobot: {initial_hand_width: 0.06}\n", "key 'robot' is given twice"),
+    ("a: " + "[" * 1000 + "]" * 1000 + "\n", "nested too deeply"),
+    ("a0: &a0 [x, x, x, x, x, x, x, x, x]\n"
+     + "".join(f"a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 9) + "]\n" for i in range(1, 9))
+     + "targets: *a8\n", "more than 200000 values once YAML aliases are expanded"),
+])
+def test_non_finite_numbers_duplicate_keys_and_bombs_are_refused(tmp_path, text, expected):
+    path = tmp_path / "scenario.yaml"
+    path.write_text(text)
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(path)
+    msg = str(err.value)
+    assert msg.startswith(str(path)) and expected in msg and "\n" not in msg
+
+
+def test_exponent_without_a_dot_is_a_number(tmp_path):
+    assert load_scenario(write(tmp_path, "plant_config: {time_step: 1e-3}\n")).plant_config.time_step == 0.001
