@@ -154,6 +154,9 @@ def test_document_carries_base_frame_poses_and_round_trips():
     assert 0 < len(out.grasps) <= 7 and set(out.grasps.segment_ids) <= {1, 2}
     doc = json.loads(json.dumps(document(out, "antipodal", model)))
     assert doc["schema"] == "grasping.grasps/1" and doc["n_segments"] == 2
+    from grasping.service import GraspsResponse  # the OpenAPI page's schema is the document's
+
+    assert GraspsResponse.model_validate(doc).model_dump(by_alias=True)["grasps"][0]["X_CG"] == doc["grasps"][0]["X_CG"]
     back = grasps_from_document(doc)
     np.testing.assert_array_equal(back.X, out.grasps.X)
     np.testing.assert_array_equal(back.scores, out.grasps.scores)
