@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import hashlib
 import importlib
+import inspect
 import json
 import time
 from dataclasses import dataclass
@@ -36,6 +37,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from grasping import gripper
 from grasping.camera import CameraCloud, InputError, Intrinsics, decode_depth, decode_mask, decode_rgb, depth_to_cloud
+from grasping.cloud import up_in_camera
 from grasping.types import GraspSet
 
 SCHEMA = "grasping.grasps/1"
@@ -134,21 +136,16 @@ def predict_depth(generator: Any, depth_m: np.ndarray, K: Intrinsics, mask: np.n
         raise InputError("depth", "no pixel has a depth inside depth_range")
     up_C = None
     if options.X_BC is not None:
-        up_C = np.asarray(options.X_BC)[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+        up_C = up_in_camera(np.asarray(options.X_BC)[:3, :3])
     elif options.up_C is not None:
         up_C = np.asarray(options.up_C, dtype=np.float64)
     kwargs = {"seed": options.seed, "up_C": up_C}
     if options.local_regions:
         if mask is None:
             raise InputError("options.local_regions", "needs a mask (the regions are cut around masked objects)")
-        kwargs["local_regions"] = True
-    try:
-        grasps = generator.predict(cloud.points_C, cloud.segments, **kwargs)
-    except TypeError:
-        if not options.local_regions:
-            raise
-        kwargs.pop("local_regions")  # generators without local regions (the antipodal baseline) ignore it
-        grasps = generator.predict(cloud.points_C, cloud.segments, **kwargs)
+        if "local_regions" in inspect.signature(generator.predict).parameters:
+            kwargs["local_regions"] = True  # generators without local regions (the antipodal baseline) ignore it
+    grasps = generator.predict(cloud.points_C, cloud.segments, **kwargs)
     grasps = grasps.sorted_by_score().select(np.arange(min(len(grasps), options.max_grasps)))
     return Prediction(grasps, cloud, options, {"predict": time.perf_counter() - start})
 
