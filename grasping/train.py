@@ -83,7 +83,8 @@ DEFAULTS: dict[str, Any] = {
     "data": {"train": ".cache/grasping/datasets/train", "val": None, "val_views": 16, "max_open_files": 64},
     "optim": {"batch_size": 1, "iterations": 10000, "lr": 1e-3, "lr_final": 1e-4, "decay_start": 0.1,
               "weight_decay": 0.0, "grad_clip": 10.0},
-    "loss": {"score": 1.0, "add_s": 10.0, "width": 1.0, "direction": 0.0, "top_k": 512},
+    "loss": {"score": 1.0, "add_s": 10.0, "width": 1.0, "direction": 0.0, "top_k": 512, "score_target": "contact",
+             "grasp_tolerance": 0.01},
     "log_every": 10,
     "val_every": 500,
     "checkpoint_every": 200,
@@ -313,8 +314,11 @@ def train(cfg: dict, restart: bool = False, progress: bool = True, max_steps: in
 
     csv_path = out / "log.csv"
     fields = ["step", "time", "wall_s", "lr", "total", "score", "add_s", "width", "direction", "positives",
-              "it_per_s", "val_total", "val_score", "val_add_s", "val_width"]
-    new_csv = not csv_path.is_file()
+              "it_per_s", "val_total", "val_score", "val_add_s", "val_width", "good", "val_good"]
+    new_csv = not csv_path.is_file() or csv_path.stat().st_size == 0
+    if not new_csv:  # a resumed run keeps the columns its log began with (log.jsonl holds every term)
+        with open(csv_path, newline="") as f:
+            fields = next(csv.reader(f))
     csv_file = open(csv_path, "a", newline="")
     writer = csv.DictWriter(csv_file, fieldnames=fields, extrasaction="ignore")
     if new_csv:

@@ -1,10 +1,17 @@
 """Contact-GraspNet training losses: top-k score BCE, score-weighted ADD-S, weighted width-bin BCE.
 
+The score's target is the paper's (``score_target="contact"``: a label contact lies within 5 mm of the point)
+or, with ``score_target="grasp"``, that contact AND the grasp the network itself predicts there (its rotation,
+its width from the most confident bin) lies within ``grasp_tolerance`` ADD-S of a label grasp of the cloud
+and opens at least to that label's width: the score then ranks the network's own grasps, not only the points
+where some grasp exists.
+
 All poses are X_CG in the network's input frame C (metres); see :mod:`.representation`.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -45,6 +52,23 @@ class LossWeights:
     width: float = 1.0
     direction: float = 0.0
     top_k: int = 512
+    score_target: str = "contact"
+    grasp_tolerance: float = 0.01
+
+    def __post_init__(self):
+        for name in ("score", "add_s", "width", "direction", "grasp_tolerance"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"loss.{name}: expected a finite number >= 0, got {value!r}")
+        if not isinstance(self.top_k, int) or self.top_k < 1:
+            raise ValueError(f"loss.top_k: expected an integer >= 1, got {self.top_k!r}")
+        if self.score_target not in SCORE_TARGETS:
+            raise ValueError(f"loss.score_target: expected one of {SCORE_TARGETS}, got {self.score_target!r}")
+        if self.score_target == "grasp" and self.grasp_tolerance <= 0:
+            raise ValueError(f"loss.grasp_tolerance: expected > 0 m, got {self.grasp_tolerance!r}")
+
+
+SCORE_TARGETS = ("contact", "grasp")
 
 
 def score_loss(score_logits: Tensor, positive: Tensor, top_k: int) -> Tensor:
@@ -58,6 +82,17 @@ def control_points(X: Tensor, symmetric: bool = False) -> Tensor:
     v = gripper.SYMMETRIC_CONTROL_POINTS_G if symmetric else gripper.CONTROL_POINTS_G
     v = torch.as_tensor(v, dtype=X.dtype, device=X.device)
     return v @ X[..., :3, :3].transpose(-1, -2) + X[..., None, :3, 3]
+
+
+def _nearest_label(X_pred: Tensor, X_gt: Tensor) -> tuple[Tensor, Tensor]:
+    """(P, L) mean control-point distances of the poses X_pred (P, 4, 4) to the label poses X_gt (L, 4, 4),
+    the smaller of the two symmetric forms."""
+    pred = control_points(X_pred)
+    distances = []
+    for symmetric in (False, True):
+        gt = control_points(X_gt, symmetric)
+        distances.append(sum(torch.cdist(pred[:, k], gt[:, k]) for k in range(pred.shape[1])) / pred.shape[1])
+    return torch.minimum(*distances)
 
 
 def add_s_loss(out: ContactGraspNetOutput, targets: GraspTargets) -> Tensor:
@@ -76,17 +111,29 @@ def add_s_loss(out: ContactGraspNetOutput, targets: GraspTargets) -> Tensor:
             continue
         b, a = rep.baseline_and_approach(out.z1[i, pos], out.z2[i, pos])
         X_pred = rep.grasp_poses(out.points[i, pos].to(b.dtype), b, a, targets.widths[i, pos].to(b.dtype))
-        X_gt = targets.X[i, pos].to(b.dtype)
-        pred = control_points(X_pred)
-        distances = []
-        for symmetric in (False, True):
-            gt = control_points(X_gt, symmetric)
-            d = sum(torch.cdist(pred[:, k], gt[:, k]) for k in range(pred.shape[1])) / pred.shape[1]
-            distances.append(d)
-        nearest = torch.minimum(*distances).min(dim=1).values
+        nearest = _nearest_label(X_pred, targets.X[i, pos].to(b.dtype)).min(dim=1).values
         total = total + (torch.sigmoid(out.score_logits[i, pos]) * nearest).sum()
         n_positive += int(pos.sum())
     return total / max(n_positive, 1)
+
+
+@torch.no_grad()
+def good_grasps(out: ContactGraspNetOutput, targets: GraspTargets, tolerance: float) -> Tensor:
+    """(B, M) bool: positive points whose predicted grasp, with its own width (most confident bin), lies within
+    ``tolerance`` (m, mean control-point distance) of a positive label grasp of its cloud and opens, at
+    ``gripper.COMMAND_MARGIN`` beyond its width, at least to that label grasp's width."""
+    good = torch.zeros_like(targets.positive)
+    for i in range(out.z1.shape[0]):
+        pos = targets.positive[i]
+        if not pos.any():
+            continue
+        b, a = rep.baseline_and_approach(out.z1[i, pos], out.z2[i, pos])
+        widths = rep.widths_from_logits(out.width_logits[i, pos].to(b.dtype))
+        X_pred = rep.grasp_poses(out.points[i, pos].to(b.dtype), b, a, widths)
+        distance, j = _nearest_label(X_pred, targets.X[i, pos].to(b.dtype)).min(dim=1)
+        opens = widths + gripper.COMMAND_MARGIN >= targets.widths[i, pos].to(b.dtype)[j]
+        good[i, pos] = (distance < tolerance) & opens
+    return good
 
 
 def width_loss(width_logits: Tensor, targets: GraspTargets) -> Tensor:
@@ -112,9 +159,16 @@ def direction_loss(out: ContactGraspNetOutput, targets: GraspTargets) -> Tensor:
 
 def contact_graspnet_loss(out: ContactGraspNetOutput, targets: GraspTargets,
                           weights: LossWeights = LossWeights()) -> dict[str, Tensor]:
-    """{"score", "add_s", "width", ["direction",] "total"}: the terms and their weighted sum."""
+    """{"score", "add_s", "width", ["direction",] ["good",] "total"}: the terms and their weighted sum;
+    ``good`` (score_target "grasp"): the fraction of positive points whose predicted grasp counts as good
+    (:func:`good_grasps`), not part of the total."""
+    score_labels = targets.positive
+    good = None
+    if weights.score_target == "grasp":
+        score_labels = good_grasps(out, targets, weights.grasp_tolerance)
+        good = score_labels.sum() / targets.positive.sum().clamp_min(1)
     terms = {
-        "score": score_loss(out.score_logits, targets.positive, weights.top_k),
+        "score": score_loss(out.score_logits, score_labels, weights.top_k),
         "add_s": add_s_loss(out, targets),
         "width": width_loss(out.width_logits, targets),
     }
@@ -123,4 +177,6 @@ def contact_graspnet_loss(out: ContactGraspNetOutput, targets: GraspTargets,
         terms["direction"] = direction_loss(out, targets)
         total = total + weights.direction * terms["direction"]
     terms["total"] = total
+    if good is not None:
+        terms["good"] = good.to(total.dtype)
     return terms

@@ -1,3 +1,4 @@
+import pytest
 import torch
 
 from grasping import gripper
@@ -8,6 +9,7 @@ from grasping.contact_graspnet.losses import (
     add_s_loss,
     contact_graspnet_loss,
     control_points,
+    good_grasps,
     score_loss,
 )
 from grasping.contact_graspnet.model import ContactGraspNet, ContactGraspNetOutput
@@ -128,3 +130,38 @@ def test_direction_loss_is_zero_when_aligned_and_two_when_baseline_flips():
     paper = contact_graspnet_loss(_output(points, -z1, z2, zeros, torch.zeros(2, 40, 10)), targets)
     assert "direction" not in paper
     torch.testing.assert_close(flipped["total"], paper["total"] + 0.5 * flipped["direction"])
+
+
+def test_good_grasps_needs_the_pose_and_the_opening():
+    points, positive, z1, z2, widths, targets = _scene(seed=3)
+    width_logits = 40 * rep.width_bin_labels(widths) - 20  # the label's own bin
+    exact = _output(points, z1, z2, torch.zeros_like(widths), width_logits)
+    good = good_grasps(exact, targets, tolerance=0.01)
+    # the binned width moves the base by at most half a bin along b: within 1 cm, and opens wide enough
+    assert torch.equal(good, positive)
+    turned = _output(points, -torch.cross(z1, z2, dim=-1), z2, torch.zeros_like(widths), width_logits)
+    assert not good_grasps(turned, targets, tolerance=0.01).any()  # baseline turned 90 deg about the approach
+    narrow = _output(points, z1, z2, torch.zeros_like(widths), torch.zeros_like(width_logits).index_fill_(-1,
+                     torch.tensor([0]), 5.0))
+    wide_labels = targets.widths > gripper.WIDTH_BIN_VALUES[0] + gripper.COMMAND_MARGIN + 0.02
+    assert not (good_grasps(narrow, targets, tolerance=1.0) & wide_labels).any()  # 4 mm cannot open to them
+
+
+def test_grasp_score_target_labels_only_good_grasps():
+    points, positive, z1, z2, widths, targets = _scene(seed=4)
+    width_logits = 40 * rep.width_bin_labels(widths) - 20
+    logits = torch.where(positive, 20.0, -20.0)
+    good_out = _output(points, z1, z2, logits, width_logits)
+    bad_out = _output(points, -torch.cross(z1, z2, dim=-1), z2, logits, width_logits)
+    weights = LossWeights(score_target="grasp", grasp_tolerance=0.01)
+    assert contact_graspnet_loss(good_out, targets, weights)["score"].item() < 1e-6
+    bad = contact_graspnet_loss(bad_out, targets, weights)
+    assert bad["score"].item() > 5 and bad["good"].item() == 0.0  # confident scores on grasps that are wrong
+    assert contact_graspnet_loss(bad_out, targets)["score"].item() < 1e-6  # the paper's target ignores the pose
+
+
+@pytest.mark.parametrize("field, value", [("score_target", "pose"), ("grasp_tolerance", float("nan")),
+                                          ("add_s", -1.0), ("top_k", 0), ("score", float("inf"))])
+def test_loss_weights_refuse_bad_values(field, value):
+    with pytest.raises(ValueError, match=f"loss.{field}"):
+        LossWeights(**{field: value})
