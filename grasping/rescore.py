@@ -36,6 +36,7 @@ import torch
 from scipy.spatial import cKDTree
 from torch import nn
 
+from grasping.contact_graspnet.checkpoint import checkpoint_dict, read_checkpoint
 from grasping.types import GraspSet
 
 FORMAT = "pickplace.grasp_rescorer"
@@ -156,16 +157,12 @@ class GraspRescorer(nn.Module):
     def save(self, path: str | Path, metadata: dict | None = None) -> Path:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        torch.save({"format": FORMAT, "version": VERSION, "config": self.config.to_dict(),
-                    "state_dict": {k: v.detach().cpu().clone() for k, v in self.state_dict().items()},
-                    "metadata": dict(metadata or {})}, path)
+        torch.save(checkpoint_dict(FORMAT, self.config.to_dict(), self, metadata, VERSION), path)
         return path
 
     @classmethod
     def from_checkpoint(cls, path: str | Path | None = None) -> GraspRescorer:
         """Strict load of a file written by :meth:`save` (None: the shipped ``models/contact_graspnet/rescorer.pt``)."""
-        from grasping.contact_graspnet.checkpoint import read_checkpoint
-
         path = Path(path) if path else DEFAULT_RESCORER
         data = read_checkpoint(path, fmt=FORMAT, version=VERSION, kind="grasp re-scorer")
         model = cls(RescorerConfig.from_dict(data["config"], str(path)))

@@ -1,13 +1,16 @@
 """Saving and strictly loading Contact-GraspNet checkpoints.
 
 A checkpoint is a ``torch.save`` dict: {"format", "version", "config" (ContactGraspNetConfig.to_dict()),
-"state_dict", "metadata"}. Loading never fills in or drops weights: a missing or unexpected key, a
-wrong shape, a wrong config or an unreadable file raises :class:`CheckpointError` naming the file and the
-offending key.
+"state_dict", "metadata", "sha256"}. It is read with ``weights_only=True`` (a pickled payload executes nothing
+and is refused). Loading never fills in or drops weights: a missing or unexpected key, a wrong shape or
+dtype, a sparse or non-finite tensor, a wrong config, weights that do not match their ``sha256`` (a flipped
+bit) or an unreadable file raise :class:`CheckpointError` naming the file and the offending key. Files
+written before the digest existed (no ``sha256``) still load.
 """
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -26,13 +29,29 @@ class CheckpointError(ValueError):
     """A checkpoint file that cannot be used for the network it is loaded into."""
 
 
+def tensor_digest(state_dict: dict[str, torch.Tensor]) -> str:
+    """sha256 (hex) of a state dict: every key with its tensor's dtype, shape and bytes, in key order."""
+    h = hashlib.sha256()
+    for key in sorted(state_dict):
+        value = state_dict[key]
+        h.update(f"{key}\0{value.dtype}\0{tuple(value.shape)}\0".encode())
+        h.update(value.detach().cpu().contiguous().reshape(-1).view(torch.uint8).numpy().tobytes())
+    return h.hexdigest()
+
+
+def checkpoint_dict(fmt: str, config: dict[str, Any], module: torch.nn.Module,
+                    metadata: dict[str, Any] | None = None, version: int = VERSION) -> dict[str, Any]:
+    """The dict a checkpoint file holds (module docstring) for ``module``'s weights, with their digest."""
+    state = {k: v.detach().cpu().clone() for k, v in module.state_dict().items()}
+    return {"format": fmt, "version": version, "config": config, "state_dict": state,
+            "metadata": dict(metadata or {}), "sha256": tensor_digest(state)}
+
+
 def save_checkpoint(model: ContactGraspNet, path: str | Path, metadata: dict[str, Any] | None = None) -> Path:
     """Write ``model``'s config and weights (and optional plain-data metadata) to ``path``; returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
-    torch.save({"format": FORMAT, "version": VERSION, "config": model.config.to_dict(), "state_dict": state,
-                "metadata": dict(metadata or {})}, path)
+    torch.save(checkpoint_dict(FORMAT, model.config.to_dict(), model, metadata), path)
     return path
 
 
@@ -55,6 +74,16 @@ def read_checkpoint(path: str | Path, map_location: str | torch.device = "cpu", 
     for key in ("config", "state_dict", "metadata"):
         if not isinstance(data.get(key), dict):
             raise CheckpointError(f"{path}: key '{key}' is missing or not a dict")
+    for key, value in data["state_dict"].items():
+        if not isinstance(value, torch.Tensor):
+            raise CheckpointError(f"{path}: weight '{key}' is a {type(value).__name__}, not a tensor")
+        if value.layout != torch.strided:
+            raise CheckpointError(f"{path}: weight '{key}' is a {value.layout} tensor, expected a dense one")
+    if "sha256" in data:
+        if not isinstance(data["sha256"], str):
+            raise CheckpointError(f"{path}: key 'sha256' is a {type(data['sha256']).__name__}, not a hex string")
+        if tensor_digest(data["state_dict"]) != data["sha256"]:
+            raise CheckpointError(f"{path}: the weights do not match the file's sha256 (the file is corrupted)")
     return data
 
 
@@ -84,8 +113,8 @@ def load_checkpoint(model_cls: type[ContactGraspNet], path: str | Path | None = 
                               f"{' ...' if len(missing) > 5 else ''}, unexpected keys {unexpected[:5]}"
                               f"{' ...' if len(unexpected) > 5 else ''}")
     for key, value in found.items():
-        if not isinstance(value, torch.Tensor):
-            raise CheckpointError(f"{path}: weight '{key}' is a {type(value).__name__}, not a tensor")
+        if value.dtype != expected[key].dtype:
+            raise CheckpointError(f"{path}: weight '{key}' is {value.dtype}, the network needs {expected[key].dtype}")
         if value.shape != expected[key].shape:
             raise CheckpointError(f"{path}: weight '{key}' has shape {tuple(value.shape)}, "
                                   f"the config needs {tuple(expected[key].shape)}")

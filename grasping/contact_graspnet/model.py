@@ -14,6 +14,7 @@ training path evaluates the same function unfused.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -89,19 +90,54 @@ class ContactGraspNetConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ContactGraspNetConfig:
-        """Inverse of :meth:`to_dict`; unknown or missing keys raise ValueError naming them."""
+        """Inverse of :meth:`to_dict`; unknown or missing keys, non-integer counts and sizes beyond
+        ``MAX_POINTS`` / ``MAX_WIDTH`` raise ValueError naming them."""
         _check_keys(data, cls, "config")
         levels = []
-        for i, level in enumerate(data["set_abstraction"]):
-            _check_keys(level, SetAbstractionConfig, f"config.set_abstraction[{i}]")
+        for i, level in enumerate(_sequence(data["set_abstraction"], "config.set_abstraction")):
+            where = f"config.set_abstraction[{i}]"
+            _check_keys(level, SetAbstractionConfig, where)
             levels.append(SetAbstractionConfig(
-                int(level["n_centroids"]), tuple(float(r) for r in level["radii"]),
-                tuple(int(k) for k in level["n_samples"]), tuple(tuple(int(c) for c in m) for m in level["mlps"])))
+                _count(level["n_centroids"], f"{where}.n_centroids", MAX_POINTS),
+                tuple(_radius(r, f"{where}.radii") for r in _sequence(level["radii"], f"{where}.radii")),
+                tuple(_count(k, f"{where}.n_samples", MAX_POINTS) for k in _sequence(level["n_samples"], f"{where}.n_samples")),
+                _widths(level["mlps"], f"{where}.mlps")))
+        dropout = data["head_dropout"]
+        if isinstance(dropout, bool) or not isinstance(dropout, (int, float)) or not math.isfinite(dropout):
+            raise ValueError(f"config.head_dropout: expected a number in [0, 1), got {dropout!r}")
         return cls(
-            n_points=int(data["n_points"]), set_abstraction=tuple(levels),
-            global_mlp=tuple(int(c) for c in data["global_mlp"]),
-            fp_mlps=tuple(tuple(int(c) for c in m) for m in data["fp_mlps"]),
-            head_hidden=int(data["head_hidden"]), head_dropout=float(data["head_dropout"]))
+            n_points=_count(data["n_points"], "config.n_points", MAX_POINTS), set_abstraction=tuple(levels),
+            global_mlp=tuple(_count(c, "config.global_mlp", MAX_WIDTH) for c in _sequence(data["global_mlp"], "config.global_mlp")),
+            fp_mlps=_widths(data["fp_mlps"], "config.fp_mlps"),
+            head_hidden=_count(data["head_hidden"], "config.head_hidden", MAX_WIDTH), head_dropout=float(dropout))
+
+
+MAX_POINTS = 1_000_000
+"""Largest point, centroid or sample count a config may ask for."""
+MAX_WIDTH = 4096
+"""Widest layer a config may ask for."""
+
+
+def _sequence(value: Any, where: str) -> list:
+    if not isinstance(value, (list, tuple)):
+        raise ValueError(f"{where}: expected a list, got {value!r}")
+    return list(value)
+
+
+def _count(value: Any, where: str, most: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= most:
+        raise ValueError(f"{where}: expected an integer in [1, {most}], got {value!r}")
+    return value
+
+
+def _radius(value: Any, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= 2.0:
+        raise ValueError(f"{where}: expected a radius in (0, 2] m, got {value!r}")
+    return float(value)
+
+
+def _widths(value: Any, where: str) -> tuple[tuple[int, ...], ...]:
+    return tuple(tuple(_count(c, where, MAX_WIDTH) for c in _sequence(m, where)) for m in _sequence(value, where))
 
 
 def _check_keys(data: Any, cls: type, where: str) -> None:

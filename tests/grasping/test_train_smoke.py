@@ -115,3 +115,40 @@ def test_every_shipped_config_builds_its_network():
                                                                         paper.head_hidden)
     count = lambda cfg: sum(p.numel() for p in ContactGraspNet(cfg).parameters())
     assert count(small) < count(medium) == count(paper)   # the point counts change no weight
+
+
+class _Payload:
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        import os
+        return os.system, (f"touch {self.marker}",)
+
+
+def test_resuming_from_a_train_state_with_a_pickled_payload_runs_nothing(dataset, tmp_path):
+    out = tmp_path / "run"
+    T.train(_config(out, dataset, 5), progress=False)
+    state = torch.load(out / "train_state.pt", weights_only=True)
+    marker = tmp_path / "pwned"
+    state["extra"] = _Payload(marker)
+    torch.save(state, out / "train_state.pt")
+    with pytest.raises(Exception, match="Weights only load failed|Unsupported global"):
+        T.train(_config(out, dataset, 10), progress=False)
+    assert not marker.exists()
+
+
+def test_grasp_score_target_trains_and_logs_its_good_fraction(dataset, tmp_path):
+    out = tmp_path / "run"
+    cfg = _config(out, dataset, 6)
+    cfg["loss"].update(score_target="grasp", grasp_tolerance=0.02)
+    T.train(cfg, progress=False)
+    with open(out / "log.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 6 and all(0.0 <= float(r["good"]) <= 1.0 for r in rows)
+    # resuming keeps the columns the log began with
+    cfg["optim"]["iterations"] = 8
+    T.train(cfg, progress=False)
+    with open(out / "log.csv", newline="") as f:
+        lines = list(csv.reader(f))
+    assert len(lines) == 9 and {len(line) for line in lines} == {len(lines[0])}
