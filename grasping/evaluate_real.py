@@ -44,16 +44,26 @@ BASELINE = "antipodal"
 DATASETS = real.REAL_CACHE.parent / "datasets"
 
 
-def make_generators(checkpoint: str | None = None, device: str = "cpu") -> dict:
-    """The generators of the rows (module docstring), by row name."""
+def make_generators(checkpoint: str | None = None, device: str = "cpu", rows: tuple[str, ...] = ROWS,
+                    local_regions: bool = False, width_quantile: float | None = None) -> dict:
+    """The generators of the ``rows`` (module docstring), by row name; ``local_regions`` and ``width_quantile``
+    are the network's inference settings in both Contact-GraspNet rows
+    (:class:`~grasping.contact_graspnet.inference.ContactGraspNetGenerator`)."""
     from grasping.antipodal import AntipodalGenerator
     from grasping.contact_graspnet.inference import ContactGraspNetGenerator
 
-    alone = ContactGraspNetGenerator.from_checkpoint(checkpoint, device, forward_passes=1, refine_widths=False,
-                                                     cloud_check=False, top_down_weight=0.0, reorient=0.0, level=0.0,
-                                                     seat_depth=0.0, keep_best=0)
-    pipeline = ContactGraspNetGenerator.from_checkpoint(checkpoint, device, forward_passes=8)
-    return {"network_alone": alone, "pipeline": pipeline, "antipodal": AntipodalGenerator()}
+    unknown = sorted(set(rows) - set(ROWS))
+    if unknown:
+        raise ValueError(f"rows: unknown row names {unknown}, expected some of {list(ROWS)}")
+    network = {"local_regions": local_regions, "width_quantile": width_quantile}
+    makers = {
+        "network_alone": lambda: ContactGraspNetGenerator.from_checkpoint(
+            checkpoint, device, forward_passes=1, refine_widths=False, cloud_check=False, top_down_weight=0.0,
+            reorient=0.0, level=0.0, seat_depth=0.0, keep_best=0, **network),
+        "pipeline": lambda: ContactGraspNetGenerator.from_checkpoint(checkpoint, device, forward_passes=8, **network),
+        "antipodal": AntipodalGenerator,
+    }
+    return {row: makers[row]() for row in ROWS if row in rows}
 
 
 def objects_of(records: dict, row: str) -> dict[tuple, dict]:
@@ -129,10 +139,11 @@ def _pct(x) -> str:
 def run(split: str, checkpoint: str | None, out: Path, views: int = 3, clutter_scenes: int = 12,
         clutter_views: int = 2, workers: int = 1, executor: str = "local", seed: int = 0,
         physics: bool = True, kinds: tuple[str, ...] = ("single", "clutter"), data_root: Path = DATASETS,
-        cache: Path = real.REAL_CACHE, generators: dict | None = None, single_scenes: int | None = None) -> dict:
+        cache: Path = real.REAL_CACHE, generators: dict | None = None, single_scenes: int | None = None,
+        ground_truth: bool = True) -> dict:
     """Make (or reuse) the split's datasets, evaluate every row on them, and write the outputs (module
     docstring); returns the results. ``single_scenes``: the first that many objects of the split (default
-    all)."""
+    all); ``ground_truth``: also the ground-truth row."""
     gens = generators if generators is not None else make_generators(checkpoint)
     results = {"split": split, "checkpoint": checkpoint or "shipped", "objects": real.object_names(split),
                "date": time.strftime("%Y-%m-%d"), "datasets": {}}
@@ -143,7 +154,7 @@ def run(split: str, checkpoint: str | None, out: Path, views: int = 3, clutter_s
                       executor=executor)
         t0 = time.perf_counter()
         records = evaluate(gens, data, views_per_scene=n_views, physics=physics, seed=seed, cache=cache,
-                           executor=executor, workers=workers, ground_truth=True,
+                           executor=executor, workers=workers, ground_truth=ground_truth,
                            open_wide_retry={"network_alone": False})
         summary = summarize(records)
         folder = out / split / kind
@@ -151,7 +162,7 @@ def run(split: str, checkpoint: str | None, out: Path, views: int = 3, clutter_s
         (folder / "records.json").write_text(json.dumps(records))
         (folder / "summary.json").write_text(json.dumps(summary, indent=1))
         plot(summary, folder)
-        rows = [*gens, GROUND_TRUTH]
+        rows = [*gens, GROUND_TRUTH] if ground_truth else list(gens)
         figures = {row: row_summary(records, summary, row) for row in rows}
         results["datasets"][kind] = {
             "data": str(data), "seconds": round(time.perf_counter() - t0, 1),
@@ -178,6 +189,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--clutter-views", type=int, default=2)
     p.add_argument("--kinds", nargs="+", choices=tuple(real.KINDS), default=list(real.KINDS))
     p.add_argument("--no-physics", action="store_true")
+    p.add_argument("--rows", nargs="+", choices=ROWS, default=list(ROWS), help="generator rows to evaluate")
+    p.add_argument("--no-ground-truth", action="store_true", help="leave out the ground-truth row")
+    p.add_argument("--local-regions", action="store_true",
+                   help="Contact-GraspNet rows run on each object's local region (ContactGraspNetGenerator)")
+    p.add_argument("--width-quantile", type=float, default=None,
+                   help="Contact-GraspNet rows read widths at this quantile of the width bins (default: argmax)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--write-card", default=None, help="also copy evaluation_real.json to this file")
     add_executor_arguments(p)
@@ -185,8 +202,13 @@ def main(argv: list[str] | None = None) -> int:
     for name in ("views", "clutter_scenes", "clutter_views", "workers"):
         if getattr(a, name) < 1:
             raise SystemExit(f"--{name.replace('_', '-')} must be >= 1, got {getattr(a, name)}")
+    if a.width_quantile is not None and not 0 < a.width_quantile < 1:
+        raise SystemExit(f"--width-quantile must lie in (0, 1), got {a.width_quantile}")
+    gens = make_generators(a.checkpoint, rows=tuple(a.rows), local_regions=a.local_regions,
+                           width_quantile=a.width_quantile)
     results = run(a.split, a.checkpoint, Path(a.out), a.views, a.clutter_scenes, a.clutter_views, a.workers,
-                  a.executor, a.seed, not a.no_physics, tuple(a.kinds))
+                  a.executor, a.seed, not a.no_physics, tuple(a.kinds), generators=gens,
+                  ground_truth=not a.no_ground_truth)
     print(report(results, a.split))
     if a.write_card:
         Path(a.write_card).write_text(json.dumps(results, indent=1))

@@ -84,16 +84,13 @@ def test_datasets_resume_and_refuse_another_setting(lemon_cache, tmp_path, monke
 
 def test_evaluate_real_writes_rows_paired_with_the_baseline(lemon_cache, tmp_path, monkeypatch):
     from grasping import evaluate_real as ER
-    from grasping.antipodal import AntipodalGenerator
-    from grasping.contact_graspnet.inference import ContactGraspNetGenerator
 
     monkeypatch.setattr(real, "object_ids", lambda split: ["mesh-lemon"])
     monkeypatch.setattr(real, "object_names", lambda split: ["lemon"])
-    gens = {"network_alone": ContactGraspNetGenerator.from_checkpoint(forward_passes=1, refine_widths=False,
-                                                                      cloud_check=False, top_down_weight=0.0,
-                                                                      reorient=0.0, level=0.0, seat_depth=0.0,
-                                                                      keep_best=0),
-            "antipodal": AntipodalGenerator()}
+    gens = ER.make_generators(rows=("antipodal", "network_alone"))
+    assert list(gens) == ["network_alone", "antipodal"]
+    alone = gens["network_alone"]
+    assert alone.forward_passes == 1 and not alone.refine_widths and not alone.cloud_check and not alone.local_regions
     res = ER.run("tune", None, tmp_path / "out", views=2, kinds=("single",), data_root=tmp_path / "data",
                  cache=lemon_cache, generators=gens, physics=False)
     rows = res["datasets"]["single"]["rows"]
@@ -109,6 +106,16 @@ def test_evaluate_real_writes_rows_paired_with_the_baseline(lemon_cache, tmp_pat
     report = (tmp_path / "out" / "tune" / "report.md").read_text()
     assert "| lemon |" in report and "network_alone" in report
     assert Path(tmp_path / "out" / "tune" / "single" / "success_coverage.png").is_file()
+
+
+def test_evaluate_real_generators_take_the_network_settings():
+    from grasping import evaluate_real as ER
+
+    gens = ER.make_generators(rows=("network_alone", "pipeline"), local_regions=True, width_quantile=0.9)
+    assert all(g.local_regions and g.width_quantile == 0.9 for g in gens.values())
+    assert gens["pipeline"].forward_passes == 8 and gens["pipeline"].cloud_check
+    with pytest.raises(ValueError, match=r"rows: unknown row names \['oracle'\]"):
+        ER.make_generators(rows=("oracle",))
 
 
 def test_table_in_tiles_fills_the_frame_of_a_camera_standing_over_it():
