@@ -17,6 +17,7 @@ import logging
 import math
 import subprocess
 import time
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,7 +27,15 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 from pickplace.planning_scene import make_planning_scene
-from pickplace.scenario import Scenario, _transform, load_scenario, load_typed_yaml
+from pickplace.scenario import (
+    Range,
+    Scenario,
+    ScenarioError,
+    _transform,
+    check_ranges,
+    load_scenario,
+    load_typed_yaml,
+)
 from pickplace.sequencer import EMPTY_HAND_WIDTH, Cause, PickSequencer, make_grasp_generator
 from pickplace.station import make_station
 
@@ -38,6 +47,9 @@ DISPLACED = 0.02  # [m] another object moved more than this: the attempt disturb
 @dataclass
 class ExperimentConfig:
     """`scenarios/experiment.yaml`: which scenes, and the protocol's limits."""
+    RANGES: typing.ClassVar[dict[str, Range]] = {
+        "max_attempts": Range(1, 10), "max_attempt_time": Range(0.0, 3600.0, "s", open_lo=True),
+        "seed": Range(0, 2**32 - 1)}
     scenes: list[str] = field(default_factory=list)  # scenario files, relative to this file
     max_attempts: int = 2
     max_attempt_time: float = 60.0  # [s] simulated, per attempt
@@ -59,16 +71,21 @@ def code_version() -> str:
 
 
 def load_experiment(path: str | Path) -> tuple[ExperimentConfig, list[Path]]:
+    """The experiment file's config and its scenario files (resolved); ScenarioError names the key."""
     config = load_typed_yaml(path, ExperimentConfig, what="experiment")
+    check_ranges(config, str(path))
+    if not config.scenes:
+        raise ScenarioError(f"{path}: scenes: expected at least one scenario file, got an empty list")
     base = Path(path).resolve().parent
-    scenes = [base / s for s in config.scenes]
+    scenes = [(base / s).resolve() for s in config.scenes]
+    first: dict[Path, int] = {}
     for i, scene in enumerate(scenes):
         if not scene.is_file():
-            from pickplace.scenario import ScenarioError
             raise ScenarioError(f"{path}: scenes[{i}]: file not found: {scene}")
-    if config.max_attempts < 1:
-        from pickplace.scenario import ScenarioError
-        raise ScenarioError(f"{path}: max_attempts: expected >= 1, got {config.max_attempts}")
+        if scene in first:
+            raise ScenarioError(f"{path}: scenes[{i}]: {config.scenes[i]!r} is scenes[{first[scene]}] again; "
+                                "list each scene once")
+        first[scene] = i
     return config, scenes
 
 

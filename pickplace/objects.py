@@ -31,6 +31,7 @@ import time
 import warnings
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from xml.etree import ElementTree
 
 import numpy as np
 import trimesh
@@ -438,7 +439,32 @@ def check_object_model(model: str, base_dir: Path | None = None, mass_kg: float 
         path = Path(base_dir if base_dir is not None else Path.cwd()) / path
     if not path.is_file():
         raise FileNotFoundError(f"Object model file not found: {path}")
+    check_model_file(path)
     return path
+
+
+def check_model_file(path: Path) -> None:
+    """Raises ``ValueError`` naming ``path`` unless it parses as what its extension claims: a mesh with
+    triangles and finite vertices (.obj/.stl/.ply), or an XML file whose root is <sdf> / <robot>."""
+    suffix = path.suffix.lower()
+    if suffix in MESH_EXTENSIONS:
+        try:
+            mesh = trimesh.load(path, force="mesh", process=False)
+        except Exception as exc:  # trimesh raises many types for foreign files
+            raise ValueError(f"{path}: not a readable {suffix} mesh ({type(exc).__name__}: {exc})"[:300]) from None
+        faces = getattr(mesh, "faces", None)
+        if faces is None or len(faces) == 0:
+            raise ValueError(f"{path}: not a {suffix} mesh: it holds no triangles")
+        if not np.isfinite(mesh.vertices).all():
+            raise ValueError(f"{path}: the mesh has non-finite vertex coordinates")
+    elif suffix in MODEL_EXTENSIONS:
+        root = {".sdf": "sdf", ".urdf": "robot"}[suffix]
+        try:
+            tag = ElementTree.parse(path).getroot().tag
+        except (ElementTree.ParseError, UnicodeDecodeError) as exc:
+            raise ValueError(f"{path}: not a readable {suffix} file (not XML: {exc})"[:300]) from None
+        if tag != root:
+            raise ValueError(f"{path}: not a {suffix} file: its root element is <{tag}>, expected <{root}>")
 
 
 def build_library(assets_dir: Path, names: list[str] | None = None, force: bool = False) -> None:

@@ -33,7 +33,7 @@ from pydrake.systems.sensors import CameraConfig
 from pydrake.visualization import VisualizationConfig
 
 from grasping.gripper import COMMAND_MARGIN
-from pickplace.objects import check_object_model
+from pickplace.objects import check_model_file, check_object_model
 
 PANDA_URDF = "package://drake_models/franka_description/urdf/panda_arm_hand.urdf"
 PANDA_HOME = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
@@ -59,9 +59,39 @@ def _default_plant_config() -> MultibodyPlantConfig:
                                 contact_model="hydroelastic_with_fallback")
 
 
+@dataclass(frozen=True)
+class Range:
+    """The values a number (or each number of a list) may take: ``lo`` .. ``hi`` in ``unit``, ``lo``
+    excluded when ``open_lo``."""
+    lo: float
+    hi: float
+    unit: str = ""
+    open_lo: bool = False
+
+    def admits(self, value: float) -> bool:
+        return (self.lo < value if self.open_lo else self.lo <= value) and value <= self.hi
+
+    def describe(self) -> str:
+        unit = f" {self.unit}" if self.unit else ""
+        return f"{'>' if self.open_lo else '>='} {_number(self.lo)} and <= {_number(self.hi)}{unit}"
+
+
+def _number(x: float) -> str:
+    return str(int(x)) if float(x).is_integer() and abs(x) < 1e15 else f"{x:g}"
+
+
+MAX_DISTANCE = 100.0
+"""[m] Largest coordinate a scenario may place anything at (the station is a table a metre or two across)."""
+
+
 @dataclass
 class RobotConfig:
     """The Franka Panda arm and hand, and their joint-level controllers."""
+    RANGES: typing.ClassVar[dict[str, Range]] = {
+        "initial_positions": Range(-2 * math.pi, 2 * math.pi, "rad"), "initial_hand_width": Range(0.0, 0.08, "m"),
+        "arm_kp": Range(0.0, 1e5, "N m/rad", open_lo=True), "arm_kd": Range(0.0, 1e4, "N m s/rad"),
+        "hand_kp": Range(0.0, 1e6, "N/m", open_lo=True), "hand_kd": Range(0.0, 1e4, "N s/m"),
+        "hand_force_limit": Range(0.0, 1000.0, "N", open_lo=True)}
     model: str = PANDA_URDF
     # Pose of the Panda base (panda_link0) in world.
     X_WB: Transform = field(default_factory=_transform)
@@ -81,6 +111,9 @@ class RobotConfig:
 @dataclass
 class TableConfig:
     """A box table; its top face is at `top_z`."""
+    RANGES: typing.ClassVar[dict[str, Range]] = {
+        "size": Range(0.0, 10.0, "m", open_lo=True), "center_xy": Range(-MAX_DISTANCE, MAX_DISTANCE, "m"),
+        "top_z": Range(-10.0, 10.0, "m"), "friction": Range(0.0, 10.0, open_lo=True), "color": Range(0.0, 1.0)}
     size: list[float] = field(default_factory=lambda: [1.4, 1.6, 0.05])  # x, y, thickness [m]
     center_xy: list[float] = field(default_factory=lambda: [0.35, 0.0])  # [m] in world
     top_z: float = 0.0
@@ -91,6 +124,9 @@ class TableConfig:
 @dataclass
 class BinConfig:
     """An open box that picked objects are dropped into; it stands on the table."""
+    RANGES: typing.ClassVar[dict[str, Range]] = {
+        "inner_size": Range(0.0, 5.0, "m", open_lo=True), "wall_thickness": Range(0.0, 0.5, "m", open_lo=True),
+        "friction": Range(0.0, 10.0, open_lo=True), "color": Range(0.0, 1.0)}
     enabled: bool = True
     # Pose of the bin frame (centre of the bin floor's bottom face) in world.
     X_WB: Transform = field(default_factory=lambda: _transform((0.2, -0.5, 0.0)))
@@ -103,6 +139,7 @@ class BinConfig:
 @dataclass
 class ObjectConfig:
     """One object: a library name (`models/objects`), or a path to an SDF/URDF or a mesh."""
+    RANGES: typing.ClassVar[dict[str, Range]] = {"mass_kg": Range(0.0, 1000.0, "kg", open_lo=True)}
     name: str = ""
     model: str = ""
     X_WO: Transform = field(default_factory=_transform)
@@ -113,6 +150,7 @@ class ObjectConfig:
 @dataclass
 class DepthNoiseConfig:
     """Gaussian noise added to the depth image [m], clipped at +-clip; seeded by the scenario."""
+    RANGES: typing.ClassVar[dict[str, Range]] = {"sigma": Range(0.0, 0.1, "m"), "clip": Range(0.0, 1.0, "m")}
     sigma: float = 0.0
     clip: float = 0.005
 
@@ -120,6 +158,8 @@ class DepthNoiseConfig:
 @dataclass
 class LookAt:
     """Camera placement by eye and target points in world [m]; up is world +z."""
+    RANGES: typing.ClassVar[dict[str, Range]] = {"eye": Range(-MAX_DISTANCE, MAX_DISTANCE, "m"),
+                                                 "target": Range(-MAX_DISTANCE, MAX_DISTANCE, "m")}
     eye: list[float] = field(default_factory=lambda: [1.2, 0.0, 0.6])
     target: list[float] = field(default_factory=lambda: [0.5, 0.0, 0.0])
 
@@ -149,6 +189,12 @@ def check_generator_name(kind: str) -> str:
 @dataclass
 class GraspGeneratorConfig:
     """Which grasp generator to use; filled by the grasping issues."""
+    RANGES: typing.ClassVar[dict[str, Range]] = {
+        "score_threshold": Range(0.0, 1.0), "fallback_threshold": Range(0.0, 1.0), "keep_best": Range(0, 10000),
+        "max_grasps": Range(1, 10000), "forward_passes": Range(1, 64), "region_edge": Range(0.0, 5.0, "m", True),
+        "shadow_depth": Range(0.0, 0.2, "m"), "own_shadow_depth": Range(0.0, 0.2, "m"),
+        "top_down_weight": Range(0.0, 100.0), "reorient_deg": Range(0.0, 90.0, "deg"),
+        "level_deg": Range(0.0, 90.0, "deg"), "seat_depth": Range(0.0, 0.05, "m")}
     kind: str = "contact_graspnet"  # contact_graspnet | antipodal | module:Name (your own, see README)
     checkpoint: str = ""  # empty: the shipped checkpoint
     score_threshold: float = 0.23
@@ -203,6 +249,23 @@ class GraspGeneratorConfig:
 @dataclass
 class PlannerConfig:
     """Grasp feasibility filter and motion planner settings (pickplace.feasibility, pickplace.planner)."""
+    RANGES: typing.ClassVar[dict[str, Range]] = {
+        **{k: Range(0.0, 1.0, "m") for k in ("pregrasp_distance", "lift_height", "drop_height")},
+        **{k: Range(0.0, 0.1, "m") for k in ("min_clearance", "hand_margin", "target_margin", "width_margin",
+                                              "static_margin", "arm_cloud_margin", "arm_clearance",
+                                              "collision_margin", "influence_distance", "contact_clearance")},
+        **{k: Range(0.0, 600.0, "s", open_lo=True) for k in ("time_limit", "kto_attempt_time", "max_duration")},
+        "max_approach_up": Range(-1.0, 1.0), "max_feasible": Range(0, 100000),
+        "ik_position_tolerance": Range(0.0, 0.1, "m", True), "ik_orientation_tolerance": Range(0.0, 1.0, "rad", True),
+        "max_approach_joint_step": Range(0.0, 2 * math.pi, "rad", True), "ik_joint_margin": Range(0.0, 0.5, "rad"),
+        "num_control_points": Range(2, 1000), "spline_order": Range(2, 10), "collision_samples": Range(1, 10000),
+        "max_refinements": Range(0, 100), "max_major_iterations": Range(1, 100000),
+        "max_minor_iterations": Range(1, 10**7), "optimality_tolerance": Range(0.0, 1.0, open_lo=True),
+        "velocity_scale": Range(0.0, 1.0, open_lo=True), "acceleration_scale": Range(0.0, 1.0, open_lo=True),
+        "cartesian_step": Range(0.0, 0.5, "m", True), "cartesian_speed": Range(0.0, 10.0, "m/s", True),
+        "max_joint_step": Range(0.0, 2 * math.pi, "rad", True), "rrt_step": Range(0.0, 2 * math.pi, "rad", True),
+        "rrt_max_iterations": Range(1, 10**7), "shortcut_iterations": Range(0, 10**6),
+        "check_joint_step": Range(0.0, 1.0, "rad", True), "check_cartesian_step": Range(0.0, 1.0, "m", True)}
     pregrasp_distance: float = 0.10  # [m] back along the approach
     lift_height: float = 0.15  # [m] straight up from the grasp
     min_clearance: float = 0.01  # [m] arm and hand vs static scene (and itself) along free-space motions
@@ -257,6 +320,8 @@ class PlannerConfig:
 @dataclass
 class Scenario:
     """One simulated station and what happens in it."""
+    RANGES: typing.ClassVar[dict[str, Range]] = {"simulation_duration": Range(0.0, 3600.0, "s", open_lo=True),
+                                                 "random_seed": Range(0, 2**32 - 1)}
     # Simulated time for `pickplace run` [s].
     simulation_duration: float = 2.0
     random_seed: int = 0
@@ -367,7 +432,16 @@ def _check(value, tp, where: str, errors: list[str]) -> None:
             return
         if len(non_none) == 1:
             _check(value, non_none[0], where, errors)
-        # Variants (e.g. rotation, focal length) are left to yaml_load_typed.
+        elif isinstance(value, list) and np.ndarray in non_none:  # a vector given inline: numbers only
+            if any("Vector𝓣3" in getattr(a, "__name__", "") for a in non_none) and len(value) != 3:
+                errors.append(f"{where}: expected 3 numbers, got {len(value)}: {value!r}"[:300])
+            for i, item in enumerate(value):
+                _check(item, float, f"{where}[{i}]", errors)
+        elif isinstance(value, dict) and "_tag" in value:  # a tagged variant (!Rpy, !FocalLength, ...)
+            named = [a for a in non_none if getattr(a, "__name__", None) == value["_tag"]]
+            if named:
+                _check(value, named[0], where, errors)
+        # Other variants are left to yaml_load_typed.
         return
     if origin is list:
         if not isinstance(value, list):
@@ -456,8 +530,78 @@ def _fail(source: str, key: str, message: str):
     raise ScenarioError(f"{source}: {key}: {message}")
 
 
+def check_ranges(config, source: str, where: str = "") -> None:
+    """Every number of the dataclass ``config``, and of the dataclasses, lists and transforms inside it,
+    against its class's ``RANGES``; raises ScenarioError naming the key, the value and the range."""
+    ranges = getattr(type(config), "RANGES", {})
+    for f in dataclasses.fields(config):
+        value, key = getattr(config, f.name), f"{where}{f.name}"
+        rng = ranges.get(f.name)
+        if rng is not None and value is not None:
+            items = list(value) if isinstance(value, (list, tuple)) else [value]
+            for i, item in enumerate(items):
+                if not rng.admits(item):
+                    at = f"{key}[{i}]" if isinstance(value, (list, tuple)) else key
+                    _fail(source, at, f"expected {rng.describe()}, got {item!r}")
+        if isinstance(value, Transform):
+            check_transform(value, source, key)
+        elif isinstance(value, CameraConfig):
+            check_camera(value, source, key)
+        elif dataclasses.is_dataclass(value):
+            check_ranges(value, source, f"{key}.")
+        elif isinstance(value, list):
+            for i, item in enumerate(value):
+                if dataclasses.is_dataclass(item):
+                    check_ranges(item, source, f"{key}[{i}].")
+
+
+def check_transform(X: Transform, source: str, key: str) -> None:
+    """A pose's translation within MAX_DISTANCE of the origin and Rpy angles within one turn either way."""
+    translation = np.asarray(X.translation, dtype=float) if isinstance(X.translation, np.ndarray) else None
+    if translation is not None and np.abs(translation).max(initial=0.0) > MAX_DISTANCE:
+        _fail(source, f"{key}.translation", f"expected coordinates within +-{MAX_DISTANCE:g} m, got "
+              f"{translation.tolist()}")
+    rotation = X.rotation.value if isinstance(X.rotation, Rotation) else X.rotation
+    if isinstance(rotation, Rotation.Rpy) and isinstance(rotation.deg, np.ndarray) \
+            and np.abs(rotation.deg).max(initial=0.0) > 360:
+        _fail(source, f"{key}.rotation", f"expected roll, pitch, yaw within +-360 deg, got {rotation.deg.tolist()}")
+
+
+MAX_IMAGE_SIZE = 8192
+"""[px] Largest camera image side."""
+
+
+def check_camera(c: CameraConfig, source: str, key: str) -> None:
+    """Image size, intrinsics, clipping ranges, rate and poses of a Drake camera config."""
+    for side in ("width", "height"):
+        if not 1 <= getattr(c, side) <= MAX_IMAGE_SIZE:
+            _fail(source, f"{key}.{side}", f"expected 1 .. {MAX_IMAGE_SIZE} px, got {getattr(c, side)}")
+    focal = c.focal
+    limit, what = (1e5, "px") if isinstance(focal, CameraConfig.FocalLength) else (179.0, "deg")
+    for axis in ("x", "y"):
+        value = getattr(focal, axis)
+        if value is not None and not 0 < value <= limit:
+            _fail(source, f"{key}.focal.{axis}", f"expected > 0 and <= {limit:g} {what}, got {value!r}")
+    for axis, side in (("center_x", c.width), ("center_y", c.height)):
+        value = getattr(c, axis)
+        if value is not None and not 0 <= value <= side:
+            _fail(source, f"{key}.{axis}", f"expected 0 .. {side} px (inside the image), got {value!r}")
+    for near, far in (("clipping_near", "clipping_far"), ("z_near", "z_far")):
+        lo, hi = getattr(c, near), getattr(c, far)
+        if not 0 < lo < hi <= 1000:
+            _fail(source, f"{key}.{near}/{far}", f"expected 0 < {near} < {far} <= 1000 m, got {lo!r}, {hi!r}")
+    if not 0 < c.fps <= 1000:
+        _fail(source, f"{key}.fps", f"expected > 0 and <= 1000 Hz, got {c.fps!r}")
+    for frame in ("X_PB", "X_BC", "X_BD"):
+        check_transform(getattr(c, frame), source, f"{key}.{frame}")
+
+
 def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
     """Semantic checks (sizes, ranges, unique names, files exist); raises ScenarioError."""
+    check_ranges(scenario, source)
+    if not 0 < scenario.plant_config.time_step <= 0.1:
+        _fail(source, "plant_config.time_step",
+              f"expected a discrete plant, time_step > 0 and <= 0.1 s, got {scenario.plant_config.time_step}")
     robot = scenario.robot
     if len(robot.initial_positions) != 7:
         _fail(source, "robot.initial_positions",
@@ -465,22 +609,19 @@ def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
     for key in ("arm_kp", "arm_kd"):
         if len(getattr(robot, key)) != 7:
             _fail(source, f"robot.{key}", f"expected 7 gains, got {len(getattr(robot, key))}")
-    if not 0.0 <= robot.initial_hand_width <= 0.08:
-        _fail(source, "robot.initial_hand_width", f"expected 0 .. 0.08 m, got {robot.initial_hand_width}")
-    if robot.hand_force_limit <= 0:
-        _fail(source, "robot.hand_force_limit", f"expected > 0 N, got {robot.hand_force_limit}")
-    if not robot.model.startswith("package://") and not _resolve_path(robot.model, scenario).is_file():
-        _fail(source, "robot.model", f"file not found: {_resolve_path(robot.model, scenario)}")
-    if scenario.simulation_duration <= 0:
-        _fail(source, "simulation_duration", f"expected > 0 s, got {scenario.simulation_duration}")
-    if not 0.0 <= scenario.planner.ik_joint_margin <= 0.5:
-        _fail(source, "planner.ik_joint_margin", f"expected 0 .. 0.5 rad, got {scenario.planner.ik_joint_margin}")
-    if scenario.plant_config.time_step <= 0:
-        _fail(source, "plant_config.time_step",
-              f"expected a discrete plant (time_step > 0 s), got {scenario.plant_config.time_step}")
-    if len(scenario.table.size) != 3 or min(scenario.table.size) <= 0:
+    if not robot.model.startswith("package://"):
+        model = _resolve_path(robot.model, scenario)
+        if not model.is_file():
+            _fail(source, "robot.model", f"file not found: {model}")
+        if model.suffix.lower() not in (".urdf", ".sdf"):
+            _fail(source, "robot.model", f"expected a .urdf or .sdf file, got {model.name}")
+        try:
+            check_model_file(model)
+        except ValueError as exc:
+            _fail(source, "robot.model", str(exc))
+    if len(scenario.table.size) != 3:
         _fail(source, "table.size", f"expected 3 positive lengths [m], got {scenario.table.size}")
-    if len(scenario.bin.inner_size) != 3 or min(scenario.bin.inner_size) <= 0:
+    if len(scenario.bin.inner_size) != 3:
         _fail(source, "bin.inner_size", f"expected 3 positive lengths [m], got {scenario.bin.inner_size}")
     names: set[str] = set()
     for i, obj in enumerate(scenario.objects):
@@ -514,39 +655,36 @@ def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
         if not 0 < c.z_near < c.z_far:
             _fail(source, f"{key}.config.z_near/z_far",
                   f"expected 0 < z_near < z_far [m], got {c.z_near}, {c.z_far}")
-        if cam.depth_noise.sigma < 0 or cam.depth_noise.clip < 0:
-            _fail(source, f"{key}.depth_noise", "expected sigma >= 0 and clip >= 0 [m]")
         if cam.look_at is not None and np.allclose(cam.look_at.eye, cam.look_at.target):
             _fail(source, f"{key}.look_at", "eye and target coincide")
     try:
         check_generator_name(scenario.grasp_generator.kind)
     except ValueError as exc:
         _fail(source, "grasp_generator.kind", str(exc))
-    if not 0 <= scenario.grasp_generator.level_deg <= 90:
-        _fail(source, "grasp_generator.level_deg",
-              f"expected 0 .. 90 degrees, got {scenario.grasp_generator.level_deg}")
-    if not 0 <= scenario.grasp_generator.reorient_deg <= 90:
-        _fail(source, "grasp_generator.reorient_deg",
-              f"expected 0 .. 90 degrees, got {scenario.grasp_generator.reorient_deg}")
-    for key in ("shadow_depth", "own_shadow_depth"):
-        if not 0 <= getattr(scenario.grasp_generator, key) <= 0.2:
-            _fail(source, f"grasp_generator.{key}",
-                  f"expected 0 .. 0.2 m, got {getattr(scenario.grasp_generator, key)}")
-    if not 0 <= scenario.grasp_generator.seat_depth <= 0.05:
-        _fail(source, "grasp_generator.seat_depth",
-              f"expected 0 .. 0.05 m, got {scenario.grasp_generator.seat_depth}")
-    if scenario.grasp_generator.keep_best < 0:
-        _fail(source, "grasp_generator.keep_best",
-              f"expected an integer >= 0, got {scenario.grasp_generator.keep_best}")
-    if scenario.grasp_generator.forward_passes < 1:
-        _fail(source, "grasp_generator.forward_passes",
-              f"expected an integer >= 1, got {scenario.grasp_generator.forward_passes}")
+    gen = scenario.grasp_generator
+    for key, path, fmt in (("checkpoint", gen.checkpoint, None), ("rescorer", gen.rescorer if gen.rescore else "", "rescorer")):
+        if path:
+            _check_checkpoint(source, f"grasp_generator.{key}", Path(path).expanduser(), fmt)
     edge = scenario.grasp_generator.region_edge
     if len(edge) != 2 or not 0 < edge[0] <= edge[1]:
         _fail(source, "grasp_generator.region_edge", f"expected [min, max] with 0 < min <= max [m], got {edge}")
-    if scenario.grasp_generator.max_grasps < 1:
-        _fail(source, "grasp_generator.max_grasps",
-              f"expected an integer >= 1, got {scenario.grasp_generator.max_grasps}")
+
+
+def _check_checkpoint(source: str, key: str, path: Path, fmt: str | None) -> None:
+    """A checkpoint file that exists and reads as one (format, version, weights' digest), relative to the
+    working directory as the generators open it."""
+    if not path.is_file():
+        _fail(source, key, f"checkpoint file not found: {path.resolve()}")
+    from grasping.contact_graspnet import checkpoint as ck
+    from grasping.rescore import FORMAT, VERSION
+
+    try:
+        if fmt is None:
+            ck.read_checkpoint(path)
+        else:
+            ck.read_checkpoint(path, fmt=FORMAT, version=VERSION, kind="grasp re-scorer")
+    except ck.CheckpointError as exc:
+        _fail(source, key, str(exc))
 
 
 def _resolve_path(path: str, scenario: "Scenario") -> Path:

@@ -11,6 +11,7 @@ written before the digest existed (no ``sha256``) still load.
 from __future__ import annotations
 
 import hashlib
+import pickle
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -65,8 +66,12 @@ def read_checkpoint(path: str | Path, map_location: str | torch.device = "cpu", 
         raise FileNotFoundError(f"{kind} checkpoint {path} does not exist")
     try:
         data = torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError:
+        raise CheckpointError(f"{path}: not a readable checkpoint: it holds data other than tensors and plain "
+                              "values, or is no torch file (refused without running any of it)") from None
     except Exception as exc:  # torch raises many types for truncated / foreign files
-        raise CheckpointError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from exc
+        reason = " ".join(str(exc).split())[:200]
+        raise CheckpointError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {reason})") from None
     if not isinstance(data, dict) or data.get("format") != fmt:
         raise CheckpointError(f"{path}: not a {kind} checkpoint (missing 'format': '{fmt}')")
     if data.get("version") != version:

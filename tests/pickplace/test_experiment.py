@@ -135,6 +135,25 @@ def test_bad_experiment_file(tmp_path):
     assert read_results(tmp_path / "missing.jsonl") == []
 
 
+@pytest.mark.parametrize("text, expected", [
+    ("scenes: [s.yaml]\nmax_attempt_time: -1\n", "max_attempt_time: expected > 0 and <= 3600 s, got -1"),
+    ("scenes: [s.yaml]\nmax_attempt_time: 0\n", "max_attempt_time: expected > 0 and <= 3600 s, got 0"),
+    ("scenes: [s.yaml]\nmax_attempt_time: .nan\n", "max_attempt_time: expected a finite number, got nan"),
+    ("scenes: [s.yaml]\nmax_attempts: 1000000000\n", "max_attempts: expected >= 1 and <= 10, got 1000000000"),
+    ("scenes: [s.yaml]\nseed: -1\n", "seed: expected >= 0 and <= 4294967295, got -1"),
+    ("scenes: []\n", "scenes: expected at least one scenario file, got an empty list"),
+    ("scenes: [s.yaml, ./s.yaml]\n", "scenes[1]: './s.yaml' is scenes[0] again; list each scene once"),
+])
+def test_experiment_limits_are_checked(tmp_path, text, expected):
+    (tmp_path / "s.yaml").write_text("targets: []\n")
+    path = tmp_path / "e.yaml"
+    path.write_text(text)
+    with pytest.raises(ScenarioError) as err:
+        load_experiment(path)
+    msg = str(err.value)
+    assert msg.startswith(str(path)) and expected in msg and "\n" not in msg, msg
+
+
 def test_attempts_record_the_code_version(smoke_run, tmp_path):
     _, rows = smoke_run
     version = code_version()

@@ -110,22 +110,22 @@ def test_wrong_mesh_suffix(tmp_path):
 
 @pytest.mark.parametrize("text, key", [
     ("robot: {initial_positions: [0, 0, 0]}\n", "robot.initial_positions: expected 7 joint positions"),
-    ("robot: {initial_hand_width: 0.2}\n", "robot.initial_hand_width: expected 0 .. 0.08 m, got 0.2"),
+    ("robot: {initial_hand_width: 0.2}\n", "robot.initial_hand_width: expected >= 0 and <= 0.08 m, got 0.2"),
     ("objects: [{name: a, model: apple}, {name: a, model: mug}]\n", "objects[1].name: name 'a' is already used"),
     ("cameras: [{config: {depth: false}}]\n", "cameras[0].config.depth: an RGB-D camera needs depth: true"),
     ("cameras: [{config: {depth: true, z_near: 2.0, z_far: 1.0}}]\n", "cameras[0].config.z_near/z_far"),
     ("grasp_generator: {kind: magic}\n", "grasp_generator.kind: expected contact_graspnet, antipodal or an import path"),
-    ("grasp_generator: {forward_passes: 0}\n", "grasp_generator.forward_passes: expected an integer >= 1, got 0"),
-    ("grasp_generator: {reorient_deg: 120}\n", "grasp_generator.reorient_deg: expected 0 .. 90 degrees, got 120"),
-    ("grasp_generator: {keep_best: -3}\n", "grasp_generator.keep_best: expected an integer >= 0, got -3"),
-    ("grasp_generator: {seat_depth: 0.3}\n", "grasp_generator.seat_depth: expected 0 .. 0.05 m, got 0.3"),
-    ("grasp_generator: {level_deg: -5}\n", "grasp_generator.level_deg: expected 0 .. 90 degrees, got -5"),
-    ("grasp_generator: {shadow_depth: -0.01}\n", "grasp_generator.shadow_depth: expected 0 .. 0.2 m, got -0.01"),
-    ("grasp_generator: {own_shadow_depth: 1}\n", "grasp_generator.own_shadow_depth: expected 0 .. 0.2 m, got 1"),
-    ("grasp_generator: {max_grasps: 0}\n", "grasp_generator.max_grasps: expected an integer >= 1"),
+    ("grasp_generator: {forward_passes: 0}\n", "grasp_generator.forward_passes: expected >= 1 and <= 64, got 0"),
+    ("grasp_generator: {reorient_deg: 120}\n", "grasp_generator.reorient_deg: expected >= 0 and <= 90 deg, got 120"),
+    ("grasp_generator: {keep_best: -3}\n", "grasp_generator.keep_best: expected >= 0 and <= 10000, got -3"),
+    ("grasp_generator: {seat_depth: 0.3}\n", "grasp_generator.seat_depth: expected >= 0 and <= 0.05 m, got 0.3"),
+    ("grasp_generator: {level_deg: -5}\n", "grasp_generator.level_deg: expected >= 0 and <= 90 deg, got -5"),
+    ("grasp_generator: {shadow_depth: -0.01}\n", "grasp_generator.shadow_depth: expected >= 0 and <= 0.2 m, got -0.01"),
+    ("grasp_generator: {own_shadow_depth: 1}\n", "grasp_generator.own_shadow_depth: expected >= 0 and <= 0.2 m, got 1"),
+    ("grasp_generator: {max_grasps: 0}\n", "grasp_generator.max_grasps: expected >= 1 and <= 10000"),
     ("grasp_generator: {region_edge: [0.6, 0.3]}\n", "grasp_generator.region_edge: expected [min, max]"),
     ("plant_config: {time_step: 0.0}\n", "plant_config.time_step: expected a discrete plant"),
-    ("planner: {ik_joint_margin: 0.8}\n", "planner.ik_joint_margin: expected 0 .. 0.5 rad, got 0.8"),
+    ("planner: {ik_joint_margin: 0.8}\n", "planner.ik_joint_margin: expected >= 0 and <= 0.5 rad, got 0.8"),
 ])
 def test_semantic_errors(tmp_path, text, key):
     with pytest.raises(ScenarioError) as err:
@@ -190,3 +190,68 @@ def test_non_finite_numbers_duplicate_keys_and_bombs_are_refused(tmp_path, text,
 
 def test_exponent_without_a_dot_is_a_number(tmp_path):
     assert load_scenario(write(tmp_path, "plant_config: {time_step: 1e-3}\n")).plant_config.time_step == 0.001
+
+
+CAMERA = ("cameras:\n  - config:\n      name: c\n      depth: true\n      focal: !FocalLength {{x: {fx}, y: 615.0}}\n"
+          "      center_x: {cx}\n      width: {w}\n")
+
+
+@pytest.mark.parametrize("text, expected", [
+    ("objects: [{name: a, model: apple, X_WO: {translation: [null, 0.2, 0]}}]\n",
+     "objects[0].X_WO.translation[0]: expected a number, got None"),
+    ("objects: [{name: a, model: apple, X_WO: {translation: [true, 0.2, 0]}}]\n",
+     "objects[0].X_WO.translation[0]: expected a number, got True"),
+    ("objects: [{name: a, model: apple, X_WO: {translation: ['1.0', 0.2, 0]}}]\n",
+     "objects[0].X_WO.translation[0]: expected a number, got '1.0'"),
+    ("objects: [{name: a, model: apple, X_WO: {translation: [0.5, 0.2]}}]\n",
+     "objects[0].X_WO.translation: expected 3 numbers, got 2"),
+    ("objects: [{name: a, model: apple, X_WO: {translation: [1e30, 0.2, 0]}}]\n",
+     "objects[0].X_WO.translation: expected coordinates within +-100 m"),
+    ("objects: [{name: a, model: apple, X_WO: {rotation: !Rpy {deg: [0, 0, 1e20]}}}]\n",
+     "objects[0].X_WO.rotation: expected roll, pitch, yaw within +-360 deg"),
+    ("objects: [{name: a, model: apple, X_WO: {rotation: !Rpy {deg: [0, true, 0]}}}]\n",
+     "objects[0].X_WO.rotation.deg[1]: expected a number, got True"),
+    (CAMERA.format(fx=-615, cx=319.5, w=640), "cameras[0].config.focal.x: expected > 0 and <= 100000 px, got -615"),
+    (CAMERA.format(fx=615, cx=5000, w=640), "cameras[0].config.center_x: expected 0 .. 640 px"),
+    (CAMERA.format(fx=615, cx=319.5, w=-640), "cameras[0].config.width: expected 1 .. 8192 px, got -640"),
+    ("simulation_duration: 1e12\n", "simulation_duration: expected > 0 and <= 3600 s, got 1000000000000.0"),
+    ("random_seed: -5\n", "random_seed: expected >= 0 and <= 4294967295, got -5"),
+    ("robot: {hand_force_limit: 1e12}\n", "robot.hand_force_limit: expected > 0 and <= 1000 N"),
+    ("robot: {arm_kp: [600, 600, 600, 600, 250, 150, 0]}\n", "robot.arm_kp[6]: expected > 0 and <= 100000 N m/rad"),
+    ("table: {size: [1e6, 1, 0.05]}\n", "table.size[0]: expected > 0 and <= 10 m, got 1000000.0"),
+    ("plant_config: {time_step: 10.0}\n", "plant_config.time_step: expected a discrete plant, time_step > 0 and <= 0.1 s"),
+    ("planner: {velocity_scale: 3}\n", "planner.velocity_scale: expected > 0 and <= 1, got 3"),
+    ("grasp_generator: {score_threshold: 2}\n", "grasp_generator.score_threshold: expected >= 0 and <= 1, got 2"),
+    ("grasp_generator: {checkpoint: missing.pt}\n", "grasp_generator.checkpoint: checkpoint file not found"),
+    ("objects: [{name: m, model: MESH, mass_kg: 0}]\n", "objects[0].mass_kg: expected > 0 and <= 1000 kg, got 0"),
+    ("objects: [{name: m, model: MESH, mass_kg: 1e12}]\n", "objects[0].mass_kg: expected > 0 and <= 1000 kg"),
+    ("objects: [{name: m, model: TEXT}]\n", "objects[0].model: ", ),
+    ("robot: {model: URDF}\n", "robot.model: "),
+    ("grasp_generator: {checkpoint: TEXT}\n", "grasp_generator.checkpoint: "),
+])
+def test_out_of_range_and_malformed_values_are_one_line_errors(tmp_path, text, expected):
+    mesh = tmp_path / "cube.obj"
+    mesh.write_text("v 0 0 0\nv 0.05 0 0\nv 0 0.05 0\nv 0 0 0.05\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n")
+    (tmp_path / "notes.obj").write_text("hello, this is not a mesh\n")
+    (tmp_path / "robot.urdf").write_text("<html><body>not a robot</body></html>\n")
+    text = text.replace("MESH", str(mesh)).replace("TEXT", str(tmp_path / "notes.obj"))
+    text = text.replace("URDF", str(tmp_path / "robot.urdf"))
+    path = write(tmp_path, text)
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(path)
+    msg = str(err.value)
+    assert msg.startswith(str(path)) and expected in msg and "\n" not in msg, msg
+
+
+def test_user_files_must_be_what_they_claim(tmp_path):
+    from pickplace.objects import check_model_file
+
+    (tmp_path / "notes.obj").write_text("hello\n")
+    with pytest.raises(ValueError, match=r"notes\.obj: not a \.obj mesh: it holds no triangles"):
+        check_model_file(tmp_path / "notes.obj")
+    (tmp_path / "robot.urdf").write_text("<html/>\n")
+    with pytest.raises(ValueError, match=r"robot\.urdf: not a \.urdf file: its root element is <html>, expected <robot>"):
+        check_model_file(tmp_path / "robot.urdf")
+    (tmp_path / "scene.sdf").write_bytes(b"\xff\xfe garbage")
+    with pytest.raises(ValueError, match=r"scene\.sdf: not a readable \.sdf file"):
+        check_model_file(tmp_path / "scene.sdf")
