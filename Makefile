@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= out
 
-.PHONY: demo test bench install clean system-deps train-data train train-real rescorer evaluate ship
+.PHONY: demo test bench install clean system-deps train-data train train-real rescorer evaluate ship fuzz
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "Python >= 3.11 is required (found %s)" % sys.version.split()[0])'
@@ -86,3 +86,7 @@ ship:
 	mkdir -p models/contact_graspnet
 	cp .cache/grasping/runs/cpu_small/checkpoint_last.pt models/contact_graspnet/contact_graspnet.pt
 	[ ! -f .cache/grasping/rescore/rescorer.pt ] || cp .cache/grasping/rescore/rescorer.pt models/contact_graspnet/rescorer.pt
+
+# Malformed scenario / experiment files and predict calls (tests/fuzzing.py): counts in out/fuzz.json.
+fuzz: $(STAMP)
+	$(BIN)/python tests/fuzzing.py --files 2000 --predict 2000 --json out/fuzz.json
