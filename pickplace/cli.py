@@ -45,7 +45,7 @@ def _run(args: argparse.Namespace) -> int:
 def _experiment(args: argparse.Namespace) -> int:
     import csv
 
-    from pickplace.experiment import finished_attempts, load_experiment, read_results, run_experiment, summarize
+    from pickplace.experiment import load_experiment, read_results, run_experiment, summarize, wall_time
     from pickplace.report import write_report
 
     config, scenes = load_experiment(args.experiment)
@@ -59,11 +59,9 @@ def _experiment(args: argparse.Namespace) -> int:
         record_dir = args.record / name if args.record else None
         if record_dir:
             record_dir.mkdir(parents=True, exist_ok=True)
-        n_before = finished_attempts(out_dir)
         rows[name] = run_experiment(args.experiment, generator, out_dir, workers=args.workers,
                                     executor=args.executor, record_dir=record_dir)
         seconds = time.perf_counter() - t0
-        _add_wall_time(out_dir / "wall_time.json", seconds, finished_attempts(out_dir) - n_before, args.workers)
         summaries[name] = summarize(rows[name], targets)
         t = summaries[name]["total"]
         print(f"{generator}: success {100 * t['success_rate']:.1f} % ({t['success']}/{t['targets']}), first attempt "
@@ -74,8 +72,7 @@ def _experiment(args: argparse.Namespace) -> int:
         if d.name not in summaries:
             rows[d.name] = read_results(d / "attempts.jsonl")
             summaries[d.name] = summarize(rows[d.name], targets)
-        if (d / "wall_time.json").is_file():
-            walls[d.name] = json.loads((d / "wall_time.json").read_text())["seconds"]
+        walls[d.name] = wall_time(rows[d.name])
     visible = {}
     scenes_csv = Path(args.experiment).resolve().parent / "scenes.csv"
     if scenes_csv.is_file():
@@ -111,19 +108,6 @@ def _generator_name(value: str) -> str:
 def results_folder_name(generator: str) -> str:
     """The results subfolder of a generator: its name, ':' (of an import path) as '_'."""
     return generator.replace(":", "_")
-
-
-def _add_wall_time(path: Path, seconds: float, new_attempts: int, workers: int) -> None:
-    """Accumulate in `path` the wall time (s) of the invocations that ran attempts (a resumed run adds its
-    share; one that only found finished attempts adds nothing)."""
-    record = json.loads(path.read_text()) if path.is_file() else {"seconds": 0.0}
-    record.setdefault("attempts", 0)
-    record.setdefault("runs", [])
-    if new_attempts > 0:
-        record["seconds"] = round(record["seconds"] + seconds, 1)
-        record["attempts"] += new_attempts
-        record["runs"].append({"seconds": round(seconds, 1), "attempts": new_attempts, "workers": workers})
-        path.write_text(json.dumps(record) + "\n")
 
 
 def main(argv: list[str] | None = None) -> int:

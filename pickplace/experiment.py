@@ -33,6 +33,8 @@ from pickplace.scenario import (
     ScenarioError,
     _transform,
     check_ranges,
+    in_bin,
+    on_table,
     load_scenario,
     load_typed_yaml,
 )
@@ -123,20 +125,6 @@ def scene_with_poses(scenario: Scenario, poses: dict[str, list[float]]) -> Scena
     return scene
 
 
-def in_bin(scenario: Scenario, p_WO: np.ndarray) -> bool:
-    """Whether an object origin lies inside the bin's walls (up to 5 cm above the rim)."""
-    b = scenario.bin
-    p_B = b.X_WB.GetDeterministicValue().inverse().multiply(p_WO)
-    ix, iy, h = b.inner_size
-    return abs(p_B[0]) < ix / 2 and abs(p_B[1]) < iy / 2 and -0.01 < p_B[2] < h + b.wall_thickness + 0.05
-
-
-def on_table(scenario: Scenario, p_WO: np.ndarray) -> bool:
-    t = scenario.table
-    return (abs(p_WO[0] - t.center_xy[0]) < t.size[0] / 2 and abs(p_WO[1] - t.center_xy[1]) < t.size[1] / 2
-            and p_WO[2] > t.top_z - 0.02)
-
-
 @dataclass
 class AttemptResult:
     scene: str
@@ -151,6 +139,7 @@ class AttemptResult:
     wall_time: float  # [s]
     sim_time: float  # [s]
     seed: int
+    finished_at: float = 0.0  # [s] Unix time at the end of the attempt (0: rows written before it existed)
 
     def to_json(self) -> dict:
         return dict(self.__dict__)
@@ -199,6 +188,7 @@ def run_attempt(scenario: Scenario, scene_name: str, poses: dict[str, list[float
 
     poses_after, displaced, knocked = {}, [], []
     target_in_bin = False
+    p_target = plant.EvalBodyPoseInWorld(plant_context, station.object_body(target)).translation()
     for name in station.objects:
         X = plant.EvalBodyPoseInWorld(plant_context, station.object_body(name))
         p = X.translation()
@@ -213,24 +203,35 @@ def run_attempt(scenario: Scenario, scene_name: str, poses: dict[str, list[float
         poses_after[name] = _pose_list(X)
         if name != target and np.linalg.norm(p - start[name]) > DISPLACED:
             displaced.append(name)
-    knocked_others = [n for n in knocked if n != target]
-    if not sequencer.is_done(sequencer_context):
-        cause = "timeout"
-    elif knocked_others:
-        cause = "knocked_object_off_table"
-    elif target_in_bin:
-        cause = "success"
-    elif record.cause != Cause.EXECUTED.value:
-        cause = record.cause
-    elif record.hand_width_after_lift > EMPTY_HAND_WIDTH:
-        cause = "dropped"  # held after the lift, not in the bin at the end
-    else:
-        cause = "missed"  # closed on it, lost it during the lift
+    cause = attempt_cause(sequencer.is_done(sequencer_context), record.cause, target_in_bin, target in knocked,
+                          [n for n in knocked if n != target], float(np.linalg.norm(p_target - start[target])),
+                          record.hand_width_after_lift)
     return AttemptResult(scene=scene_name, target=target, attempt=attempt, success=cause == "success", cause=cause,
                          record=record.to_json(), poses_after=poses_after, displaced=displaced, knocked_off=knocked,
-                         wall_time=round(time.perf_counter() - t_wall, 3),
+                         wall_time=round(time.perf_counter() - t_wall, 3), finished_at=round(time.time(), 3),
                          sim_time=round(context.get_time() - start_time, 3),
                          seed=seed)
+
+
+def attempt_cause(done: bool, sequencer_cause: str, target_in_bin: bool, target_off_table: bool,
+                  knocked_others: list[str], target_moved: float, hand_width_after_lift: float) -> str:
+    """The outcome of an attempt from what the simulation left: "success" or why not (report.py lists them).
+    ``target_moved`` [m]: how far the target ended from where it started."""
+    if not done:
+        return "timeout"
+    if knocked_others:
+        return "knocked_object_off_table"
+    if target_in_bin:
+        return "success"
+    if sequencer_cause == Cause.NOT_VISIBLE.value and target_moved > DISPLACED:
+        return "target_moved_before_perception"  # it rolled or fell before the camera looked
+    if sequencer_cause != Cause.EXECUTED.value:
+        return sequencer_cause
+    if target_off_table:
+        return "dropped_off_table"  # no second attempt: the target has left the table
+    if hand_width_after_lift > EMPTY_HAND_WIDTH:
+        return "dropped"  # held after the lift, back on the table at the end
+    return "missed"  # closed on it, lost it during the lift
 
 
 # ----------------------------------------------------------------------------------------------
@@ -399,6 +400,20 @@ def run_experiment(experiment_path: Path, generator: str, out_dir: Path, workers
                     ", ".join(c or "unrecorded" for c in earlier), commit or "unknown")
     log.info("%s: %d attempts in %.0f s", generator, len(rows), time.perf_counter() - t0)
     return rows
+
+
+def wall_time(rows: list[dict]) -> dict:
+    """What the attempt rows say of the time spent: ``attempts`` (s, summed over attempts) and ``elapsed`` (s,
+    the span the attempts covered, overlapping ones of parallel workers counted once; a killed and resumed run
+    counts the attempts it kept, not the time lost). Rows without ``finished_at`` count in the sum only."""
+    spans = sorted((r["finished_at"] - r["wall_time"], r["finished_at"]) for r in rows if r.get("finished_at"))
+    elapsed, end = 0.0, -math.inf
+    for a, b in spans:
+        if b > end:
+            elapsed += b - max(a, end)
+            end = b
+    return {"attempts": round(sum(r.get("wall_time", 0.0) for r in rows), 1), "elapsed": round(elapsed, 1),
+            "rows": len(rows), "rows_timed": len(spans)}
 
 
 def summarize(rows: list[dict], targets_per_scene: dict[str, list[str]]) -> dict:

@@ -73,7 +73,7 @@ def code_versions(rows: dict[str, list[dict]]) -> dict[str, list[str]]:
 
 
 def write_report(results_dir: Path, summaries: dict[str, dict], rows: dict[str, list[dict]],
-                 visible: dict[tuple[str, str], float] | None = None, wall_times: dict[str, float] | None = None
+                 visible: dict[tuple[str, str], float] | None = None, wall_times: dict[str, dict] | None = None
                  ) -> Path:
     """Writes results_dir/report.md, summary.json and the plots; returns the report path."""
     results_dir = Path(results_dir)
@@ -99,9 +99,11 @@ def write_report(results_dir: Path, summaries: dict[str, dict], rows: dict[str, 
         lines.append(f"| {name} | {success:.2f} % | {first:.2f} % | {attempts} | 51 |")
     lines.append("")
     if wall_times:
-        lines += ["Wall time of the full experiment: "
-                  + ", ".join(f"{g} {t / 60:.1f} min" for g, t in wall_times.items()),
-                  ""]
+        lines += ["Time from the attempt rows (elapsed while attempts ran, parallel workers counted once; and "
+                  "summed over attempts): " + ", ".join(
+                      f"{g} {t['elapsed'] / 60:.1f} min elapsed" + (f" ({t['rows_timed']} of {t['rows']} rows timed)"
+                                                                   if t["rows_timed"] < t["rows"] else "")
+                      + f", {t['attempts'] / 60:.1f} min of attempts" for g, t in wall_times.items()), ""]
     lines += ["## Per scene", "",
               "| scene | " + " | ".join(f"{g}: picked / targets (attempts)" for g in summaries) + " |",
               "|---|" + "---|" * len(summaries)]
@@ -120,8 +122,10 @@ def write_report(results_dir: Path, summaries: dict[str, dict], rows: dict[str, 
               f"{moved}."]
     lines += ["", "Causes: `no_grasp_on_target` (the generator proposed nothing on the target), `none_feasible` "
               "(every grasp rejected by IK / collision filtering), `planning_failed`, `missed` (the hand closed "
-              "on nothing or lost the object while lifting), `dropped` (held after the lift, not in the bin), "
-              "`knocked_object_off_table`, `target_not_visible`, `timeout`.", ""]
+              "on nothing or lost the object while lifting), `dropped` (held after the lift, back on the table, not in "
+              "the bin), `dropped_off_table` (the same, but the target fell off the table: no further attempt), "
+              "`knocked_object_off_table`, `target_not_visible`, `target_moved_before_perception` (not seen, and "
+              "it had rolled or fallen from where it stood), `timeout`.", ""]
     lines += [f"![{p}]({p})" for p in plots]
     if visible:
         lines += ["", "## Attempts", "", "| scene | target | visible | " + " | ".join(summaries) + " |",

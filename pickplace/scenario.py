@@ -643,6 +643,12 @@ def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
             _fail(source, f"targets[{i}]", f"'{target}' is not an object of this scenario ({', '.join(sorted(names))})")
     if len(set(scenario.targets)) != len(scenario.targets):
         _fail(source, "targets", "an object is listed twice")
+    if scenario.bin.enabled:
+        for i, target in enumerate(scenario.targets):
+            X_WO = next(o for o in scenario.objects if o.name == target).X_WO
+            if isinstance(X_WO.translation, np.ndarray) and in_bin(scenario, X_WO.GetDeterministicValue().translation()):
+                _fail(source, f"targets[{i}]", f"'{target}' starts where the bin is; it would count as picked "
+                      "without moving (move the bin or the object)")
     camera_names: set[str] = set()
     for i, cam in enumerate(scenario.cameras):
         key = f"cameras[{i}]"
@@ -668,6 +674,20 @@ def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
     edge = scenario.grasp_generator.region_edge
     if len(edge) != 2 or not 0 < edge[0] <= edge[1]:
         _fail(source, "grasp_generator.region_edge", f"expected [min, max] with 0 < min <= max [m], got {edge}")
+
+
+def in_bin(scenario: Scenario, p_WO: np.ndarray) -> bool:
+    """Whether an object origin lies inside the bin's walls (up to 5 cm above the rim)."""
+    b = scenario.bin
+    p_B = b.X_WB.GetDeterministicValue().inverse().multiply(p_WO)
+    ix, iy, h = b.inner_size
+    return abs(p_B[0]) < ix / 2 and abs(p_B[1]) < iy / 2 and -0.01 < p_B[2] < h + b.wall_thickness + 0.05
+
+
+def on_table(scenario: Scenario, p_WO: np.ndarray) -> bool:
+    t = scenario.table
+    return (abs(p_WO[0] - t.center_xy[0]) < t.size[0] / 2 and abs(p_WO[1] - t.center_xy[1]) < t.size[1] / 2
+            and p_WO[2] > t.top_z - 0.02)
 
 
 def _check_checkpoint(source: str, key: str, path: Path, fmt: str | None) -> None:

@@ -32,17 +32,16 @@ def test_run_prints_real_time_factor(tmp_path):
     assert "sim s" in result.stderr  # the progress bar counts simulated seconds
 
 
-def test_experiment_wall_time_accumulates_over_resumed_runs(tmp_path):
-    from pickplace.cli import _add_wall_time
+def test_experiment_wall_time_is_counted_from_the_rows():
+    """Two workers' overlapping attempts count once; a kill loses only the unfinished attempt; old rows (no
+    finished_at) count in the sum of attempt times only."""
+    from pickplace.experiment import wall_time
 
-    path = tmp_path / "wall_time.json"
-    _add_wall_time(path, 600.0, 30, 2)
-    _add_wall_time(path, 5.0, 0, 2)        # a rerun that only found finished attempts
-    _add_wall_time(path, 300.4, 21, 1)     # the interrupted run resumed
-    record = json.loads(path.read_text())
-    assert record["seconds"] == pytest.approx(900.4)
-    assert record["attempts"] == 51
-    assert [r["workers"] for r in record["runs"]] == [2, 1]
+    rows = [{"finished_at": 100.0, "wall_time": 30.0}, {"finished_at": 110.0, "wall_time": 40.0},  # 70 .. 110
+            {"finished_at": 500.0, "wall_time": 20.0},   # after a kill and a resume
+            {"wall_time": 12.0}]
+    assert wall_time(rows) == {"attempts": 102.0, "elapsed": 60.0, "rows": 4, "rows_timed": 3}
+    assert wall_time([]) == {"attempts": 0.0, "elapsed": 0.0, "rows": 0, "rows_timed": 0}
 
 
 def test_finished_attempts_are_counted_from_the_per_scene_files(tmp_path):

@@ -207,3 +207,20 @@ def test_a_torn_last_line_is_dropped_on_resume(tmp_path):
     assert not drop_torn_tail(path)
     with pytest.raises(ValueError, match="scene.jsonl:1: not a JSON line"):
         read_results(path)
+
+
+@pytest.mark.parametrize("args, cause", [
+    ((False, "executed", True, False, [], 0.0, 0.05), "timeout"),
+    ((True, "executed", True, False, ["b"], 0.0, 0.05), "knocked_object_off_table"),
+    ((True, "executed", True, False, [], 0.3, 0.05), "success"),
+    ((True, "target_not_visible", False, False, [], 0.05, 0.0), "target_moved_before_perception"),
+    ((True, "target_not_visible", False, False, [], 0.0, 0.0), "target_not_visible"),
+    ((True, "executed", False, True, [], 0.5, 0.04), "dropped_off_table"),
+    ((True, "executed", False, False, [], 0.1, 0.04), "dropped"),
+    ((True, "executed", False, False, [], 0.0, 0.0), "missed"),
+    ((True, "none_feasible", False, False, [], 0.0, 0.0), "none_feasible"),
+])
+def test_attempt_causes_say_what_happened(args, cause):
+    from pickplace.experiment import attempt_cause
+
+    assert attempt_cause(*args) == cause

@@ -255,3 +255,11 @@ def test_user_files_must_be_what_they_claim(tmp_path):
     (tmp_path / "scene.sdf").write_bytes(b"\xff\xfe garbage")
     with pytest.raises(ValueError, match=r"scene\.sdf: not a readable \.sdf file"):
         check_model_file(tmp_path / "scene.sdf")
+
+
+def test_a_target_under_the_bin_is_refused(tmp_path):
+    text = ("bin: {X_WB: {translation: [0.5, 0.1, 0]}}\n"
+            "objects: [{name: a, model: apple, X_WO: {translation: [0.5, 0.12, 0.01]}}]\ntargets: [a]\n")
+    with pytest.raises(ScenarioError, match=r"targets\[0\]: 'a' starts where the bin is"):
+        load_scenario(write(tmp_path, text))
+    load_scenario(write(tmp_path, text.replace("[0.5, 0.12, 0.01]", "[0.5, 0.5, 0.01]")))
