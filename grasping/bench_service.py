@@ -43,15 +43,24 @@ def request_files() -> tuple[bytes, bytes, dict]:
     return encode_depth_png(depth), encode_png(mask), K
 
 
-def start_server() -> tuple[subprocess.Popen, str]:
-    proc = subprocess.Popen([sys.executable, "-m", "grasping.cli", "serve", "--port", "0"], stderr=subprocess.PIPE,
-                            text=True)
-    for line in proc.stderr:
+def start_server(*args: str, timeout: float = 120.0) -> tuple[subprocess.Popen, str]:
+    """``grasping serve --port 0 ARGS`` in its own process; returns it and its base URL once uvicorn listens
+    (RuntimeError with its output if it exits or stays silent for ``timeout`` s)."""
+    proc = subprocess.Popen([sys.executable, "-m", "grasping.cli", "serve", "--port", "0", *args],
+                            stderr=subprocess.PIPE, text=True)
+    lines: list[str] = []
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        line = proc.stderr.readline()
+        if not line and proc.poll() is not None:
+            break
+        lines.append(line)
         found = re.search(r"Uvicorn running on (http://127\.0\.0\.1:\d+)", line)
         if found:
-            threading.Thread(target=proc.stderr.read, daemon=True).start()
+            threading.Thread(target=proc.stderr.read, daemon=True).start()  # keep its log pipe drained
             return proc, found.group(1)
-    raise RuntimeError(f"grasping serve exited with {proc.wait()} before it listened")
+    proc.kill()
+    raise RuntimeError("grasping serve did not start:\n" + "".join(lines))
 
 
 def percentile(values, q) -> float:

@@ -5,7 +5,6 @@ import contextlib
 import io
 import json
 import os
-import re
 import shutil
 import subprocess
 import sys
@@ -44,22 +43,14 @@ def scene(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def server():
-    """`grasping serve --port 0` in its own process; yields its base URL."""
-    proc = subprocess.Popen([sys.executable, "-m", "grasping.cli", "serve", "--port", "0", "--max-request-mb",
-                             str(MAX_MB)], stderr=subprocess.PIPE, text=True)
-    lines, port = [], None
-    deadline = time.monotonic() + 120
-    while port is None and time.monotonic() < deadline:
-        line = proc.stderr.readline()
-        if not line and proc.poll() is not None:
-            break
-        lines.append(line)
-        found = re.search(r"Uvicorn running on http://127\.0\.0\.1:(\d+)", line)
-        port = int(found.group(1)) if found else None
-    if port is None:
-        proc.kill()
-        pytest.fail("grasping serve did not start:\n" + "".join(lines))
-    threading.Thread(target=proc.stderr.read, daemon=True).start()  # keep its log pipe drained
+    """`grasping serve --port 0` in its own process; yields its base URL, port and pid."""
+    from grasping.bench_service import start_server
+
+    try:
+        proc, url = start_server("--max-request-mb", str(MAX_MB))
+    except RuntimeError as exc:
+        pytest.fail(str(exc))
+    port = int(url.rsplit(":", 1)[1])
     yield f"http://127.0.0.1:{port}", port, proc.pid
     proc.terminate()
     proc.wait(timeout=30)
