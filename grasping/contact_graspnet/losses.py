@@ -159,14 +159,12 @@ def direction_loss(out: ContactGraspNetOutput, targets: GraspTargets) -> Tensor:
 
 def contact_graspnet_loss(out: ContactGraspNetOutput, targets: GraspTargets,
                           weights: LossWeights = LossWeights()) -> dict[str, Tensor]:
-    """{"score", "add_s", "width", ["direction",] ["good",] "total"}: the terms and their weighted sum;
-    ``good`` (score_target "grasp"): the fraction of positive points whose predicted grasp counts as good
-    (:func:`good_grasps`), not part of the total."""
-    score_labels = targets.positive
-    good = None
-    if weights.score_target == "grasp":
-        score_labels = good_grasps(out, targets, weights.grasp_tolerance)
-        good = score_labels.sum() / targets.positive.sum().clamp_min(1)
+    """{"score", "add_s", "width", ["direction",] "good", "total"}: the terms and their weighted sum; ``good``,
+    not part of the total, is the fraction of positive points whose predicted grasp counts as good
+    (:func:`good_grasps` at ``grasp_tolerance``): how well the network places its own grasps."""
+    good_points = good_grasps(out, targets, weights.grasp_tolerance or LossWeights.grasp_tolerance)
+    good = good_points.sum() / targets.positive.sum().clamp_min(1)
+    score_labels = good_points if weights.score_target == "grasp" else targets.positive
     terms = {
         "score": score_loss(out.score_logits, score_labels, weights.top_k),
         "add_s": add_s_loss(out, targets),
@@ -177,6 +175,5 @@ def contact_graspnet_loss(out: ContactGraspNetOutput, targets: GraspTargets,
         terms["direction"] = direction_loss(out, targets)
         total = total + weights.direction * terms["direction"]
     terms["total"] = total
-    if good is not None:
-        terms["good"] = good.to(total.dtype)
+    terms["good"] = good.to(total.dtype)
     return terms

@@ -157,7 +157,9 @@ def test_grasp_score_target_labels_only_good_grasps():
     assert contact_graspnet_loss(good_out, targets, weights)["score"].item() < 1e-6
     bad = contact_graspnet_loss(bad_out, targets, weights)
     assert bad["score"].item() > 5 and bad["good"].item() == 0.0  # confident scores on grasps that are wrong
-    assert contact_graspnet_loss(bad_out, targets)["score"].item() < 1e-6  # the paper's target ignores the pose
+    paper = contact_graspnet_loss(bad_out, targets)
+    assert paper["score"].item() < 1e-6 and paper["good"].item() == 0.0  # the paper's target ignores the pose
+    assert contact_graspnet_loss(good_out, targets)["good"].item() == 1.0  # which every run logs
 
 
 @pytest.mark.parametrize("field, value", [("score_target", "pose"), ("grasp_tolerance", float("nan")),
