@@ -80,7 +80,8 @@ DEFAULTS: dict[str, Any] = {
     "threads": 0,                # 0: leave torch's default
     "model": {"preset": "cpu_small"},
     "init": None,                # checkpoint to start from (fine-tuning); same network config, loaded strictly
-    "data": {"train": ".cache/grasping/datasets/train", "val": None, "val_views": 16, "max_open_files": 64},
+    "data": {"train": ".cache/grasping/datasets/train", "val": None, "val_views": 16, "max_open_files": 64,
+             "roll_deg": 0.0},     # training views only: see make_batch
     "optim": {"batch_size": 1, "iterations": 10000, "lr": 1e-3, "lr_final": 1e-4, "decay_start": 0.1,
               "weight_decay": 0.0, "grad_clip": 10.0},
     "loss": {"score": 1.0, "add_s": 10.0, "width": 1.0, "direction": 0.0, "top_k": 512, "score_target": "contact",
@@ -198,16 +199,29 @@ class SceneViews:
         return pts, positive, X, w
 
 
+def roll_about_optical_axis(angle: float) -> np.ndarray:
+    """R (3, 3) turning the camera frame C by ``angle`` rad about its optical axis (+z)."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], dtype=np.float32)
+
+
 def make_batch(views: SceneViews, indices: list[int], n_points: int, rng: np.random.Generator,
-               device: torch.device) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Input clouds (B, n, 3) centred at their mean, and per-point labels in the same centred frame."""
+               device: torch.device, roll_deg: float = 0.0
+               ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Input clouds (B, n, 3) centred at their mean, and per-point labels in the same centred frame.
+    ``roll_deg``: each view seen by a camera rolled about its optical axis by an angle drawn from
+    [-roll_deg, roll_deg] (points and label grasps turned alike: a tripod that is not level)."""
     xs, ps, Xs, ws = [], [], [], []
     for i in indices:
         pts, positive, X, w = views.view(i)
         sel = rng.choice(len(pts), n_points, replace=len(pts) < n_points)
         p = pts[sel].astype(np.float32)
-        mean = p.mean(axis=0)
         Xc = X[sel].copy()
+        if roll_deg > 0:
+            R = roll_about_optical_axis(np.radians(rng.uniform(-roll_deg, roll_deg)))
+            p = p @ R.T
+            Xc[:, :3, :] = np.einsum("ij,njk->nik", R, Xc[:, :3, :])
+        mean = p.mean(axis=0)
         Xc[:, :3, 3] -= mean
         xs.append(p - mean)
         ps.append(positive[sel])
@@ -309,6 +323,9 @@ def train(cfg: dict, restart: bool = False, progress: bool = True, max_steps: in
         vr = np.random.default_rng(777)
         val_idx = sorted(vr.choice(len(val_views), min(cfg["data"]["val_views"], len(val_views)), replace=False))
     weights = loss_weights(cfg)
+    roll_deg = float(cfg["data"]["roll_deg"])
+    if not 0.0 <= roll_deg <= 180.0:
+        raise ValueError(f"data.roll_deg: expected 0 .. 180 degrees, got {roll_deg}")
     total = cfg["optim"]["iterations"] if max_steps is None else min(cfg["optim"]["iterations"], step + max_steps)
     bs = cfg["optim"]["batch_size"]
 
@@ -342,7 +359,7 @@ def train(cfg: dict, restart: bool = False, progress: bool = True, max_steps: in
             for g in optimiser.param_groups:
                 g["lr"] = lr
             idx = [int(i) for i in rng.integers(0, len(views), bs)]
-            x, pos, X, w = make_batch(views, idx, net_cfg.n_points, rng, device)
+            x, pos, X, w = make_batch(views, idx, net_cfg.n_points, rng, device, roll_deg=roll_deg)
             out_net = model(x)
             terms = contact_graspnet_loss(out_net, GraspTargets.at_points(pos, X, w, out_net.indices), weights)
             optimiser.zero_grad(set_to_none=True)

@@ -152,3 +152,19 @@ def test_grasp_score_target_trains_and_logs_its_good_fraction(dataset, tmp_path)
     with open(out / "log.csv", newline="") as f:
         lines = list(csv.reader(f))
     assert len(lines) == 9 and {len(line) for line in lines} == {len(lines[0])}
+
+
+def test_roll_augmentation_turns_points_and_labels_alike(dataset):
+    views = T.SceneViews(dataset)
+    plain = T.make_batch(views, [0], 512, np.random.default_rng(3), torch.device("cpu"))
+    rolled = T.make_batch(views, [0], 512, np.random.default_rng(3), torch.device("cpu"), roll_deg=90.0)
+    x0, pos0, X0, w0 = (t[0].numpy() for t in plain)
+    x1, pos1, X1, w1 = (t[0].numpy() for t in rolled)
+    assert np.array_equal(pos0, pos1) and np.array_equal(w0, w1)  # the same points were drawn
+    R = x1.T @ np.linalg.pinv(x0.T)  # the rotation that maps the centred clouds onto each other
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-4)
+    np.testing.assert_allclose(R[2], [0, 0, 1], atol=1e-4)  # about the optical axis
+    assert abs(R[0, 0]) < 0.9999  # and not by zero
+    p = pos0.astype(bool)
+    np.testing.assert_allclose(X1[p, :3, :3], R @ X0[p, :3, :3], atol=1e-4)
+    np.testing.assert_allclose(X1[p, :3, 3], X0[p, :3, 3] @ R.T, atol=1e-4)  # contacts stay on their points
