@@ -94,9 +94,8 @@ def read_checkpoint(path: str | Path, map_location: str | torch.device = "cpu", 
 
 def load_checkpoint(model_cls: type[ContactGraspNet], path: str | Path | None = None,
                     map_location: str | torch.device = "cpu") -> ContactGraspNet:
-    """Build ``model_cls`` from a checkpoint's config, load its weights strictly, return it in eval mode."""
-    from grasping.contact_graspnet.model import ContactGraspNetConfig
-
+    """Build ``model_cls`` (a network class with a ``Config`` dataclass that has ``from_dict``) from a checkpoint's
+    config, load its weights strictly, return it in eval mode."""
     if path is None:
         if not DEFAULT_CHECKPOINT.is_file():
             raise FileNotFoundError(
@@ -106,7 +105,7 @@ def load_checkpoint(model_cls: type[ContactGraspNet], path: str | Path | None = 
     path = Path(path)
     data = read_checkpoint(path, map_location)
     try:
-        config = ContactGraspNetConfig.from_dict(data["config"])
+        config = model_cls.Config.from_dict(data["config"])
     except (ValueError, TypeError, KeyError) as exc:
         raise CheckpointError(f"{path}: invalid 'config': {exc}") from exc
     model = model_cls(config)

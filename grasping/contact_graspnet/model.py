@@ -24,6 +24,7 @@ import torch
 from torch import nn
 
 from grasping.contact_graspnet import ops
+from grasping.contact_graspnet.checkpoint import load_checkpoint
 
 Tensor = torch.Tensor
 
@@ -290,6 +291,8 @@ class Head(nn.Module):
 class ContactGraspNet(nn.Module):
     """Contact-GraspNet (Sundermeyer et al., ICRA 2021) in PyTorch; see the module docstring."""
 
+    Config = ContactGraspNetConfig
+
     def __init__(self, config: ContactGraspNetConfig | None = None):
         super().__init__()
         self.config = config or ContactGraspNetConfig()
@@ -319,8 +322,6 @@ class ContactGraspNet(nn.Module):
 
         ``path=None`` loads the shipped default checkpoint (FileNotFoundError while none is shipped).
         """
-        from grasping.contact_graspnet.checkpoint import load_checkpoint
-
         return load_checkpoint(cls, path, map_location)
 
     def forward(self, points: Tensor, block_dtype: torch.dtype = torch.float32) -> ContactGraspNetOutput:
