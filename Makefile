@@ -72,7 +72,7 @@ train-real: $(STAMP)
 	  $(BIN)/python -m grasping.train --config grasping/configs/real_mixed.yaml; wait
 
 # The learned re-scorer (grasping.rescore) on the shipped network's grasps; needs train-data.
-RESCORE := $(BIN)/python -m grasping.rescore
+RESCORE := $(BIN)/python -m grasping.rescore_train
 rescorer: $(STAMP)
 	$(RESCORE) data --data .cache/grasping/datasets/train --scenes 600 --passes 2 --out .cache/grasping/rescore/train --workers 2
 	$(RESCORE) data --data .cache/grasping/datasets/heldout_val --passes 8 --out .cache/grasping/rescore/val --workers 2

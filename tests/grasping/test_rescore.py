@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from grasping import rescore as R
+from grasping import rescore_train as RT
 from grasping.contact_graspnet.inference import ContactGraspNetGenerator
 from grasping.contact_graspnet.model import ContactGraspNet
 from grasping.types import GraspSet
@@ -84,11 +85,11 @@ def test_training_learns_what_the_score_does_not_know():
     rng = np.random.default_rng(0)
     data, val = _synthetic(300, rng), _synthetic(60, rng)
     lines = []
-    model = R.train_rescorer(data, epochs=6, batch=32, val=val, log=lines.append,
+    model = RT.train_rescorer(data, epochs=6, batch=32, val=val, log=lines.append,
                              config=R.RescorerConfig(crop_points=32, point_widths=(16, 32), head_widths=(16,),
                                                      score_weight=0.0))
-    before = R.top1_precision(val, val["scal"][:, 0])
-    after = R.top1_precision(val, model.combine(val["scal"][:, 0].astype(float),
+    before = RT.top1_precision(val, val["scal"][:, 0])
+    after = RT.top1_precision(val, model.combine(val["scal"][:, 0].astype(float),
                                                 model.logits(val["pts"], val["scal"])))
     assert before < 0.85 and after > 0.95
     assert len(lines) == 2 + 6 and "val top-1" in lines[-1]
@@ -97,8 +98,8 @@ def test_training_learns_what_the_score_does_not_know():
 def test_top1_precision_takes_the_best_scored_example_of_each_group():
     d = {"scene": np.array([0, 0, 0, 1, 1]), "view": np.zeros(5, int), "seg": np.array([0, 0, 1, 0, 0]),
          "y": np.array([False, True, True, True, False])}
-    assert R.top1_precision(d, np.array([0.9, 0.1, 0.5, 0.2, 0.3])) == pytest.approx(1 / 3)
-    assert R.top1_precision(d, np.array([0.1, 0.9, 0.5, 0.3, 0.2])) == 1.0
+    assert RT.top1_precision(d, np.array([0.9, 0.1, 0.5, 0.2, 0.3])) == pytest.approx(1 / 3)
+    assert RT.top1_precision(d, np.array([0.1, 0.9, 0.5, 0.3, 0.2])) == 1.0
 
 
 def test_the_generator_applies_the_rescorer_last(small_config, scene_cloud):
@@ -125,12 +126,12 @@ def test_data_command_writes_labelled_crops_and_resumes(tmp_path, small_config):
 
     ds = make_tiny_dataset(tmp_path / "ds", tmp_path / "cache", n_objects=6, n_scenes=1, n_views=1, n_store=4096)
     ck = save_checkpoint(ContactGraspNet(small_config()), tmp_path / "net.pt")
-    n = R.make_data(ds, tmp_path / "rs", passes=1, checkpoint=str(ck), executor="serial", cache=tmp_path / "cache",
+    n = RT.make_data(ds, tmp_path / "rs", passes=1, checkpoint=str(ck), executor="serial", cache=tmp_path / "cache",
                     progress=False)
-    d = R.load_data(tmp_path / "rs")
+    d = RT.load_data(tmp_path / "rs")
     assert n == len(d["y"]) > 0 and d["pts"].shape == (n, 128, 4) and d["scal"].shape == (n, R.N_SCALARS)
     assert d["y"].dtype == bool and set(np.unique(d["scene"])) == {0}
-    assert R.make_data(ds, tmp_path / "rs", passes=1, checkpoint=str(ck), executor="serial",
+    assert RT.make_data(ds, tmp_path / "rs", passes=1, checkpoint=str(ck), executor="serial",
                        cache=tmp_path / "cache", progress=False) == 0  # already written: resumed, nothing redone
     # a view without any grasp (no finite point) still gets its file, so that a resumed run skips it
     blind = tmp_path / "blind"
@@ -139,12 +140,12 @@ def test_data_command_writes_labelled_crops_and_resumes(tmp_path, small_config):
         arrays = dict(np.load(f))
         arrays["points"] = np.full_like(arrays["points"], np.nan)
         np.savez(blind / f.name, **arrays)
-    assert R.make_data(blind, tmp_path / "rs_blind", passes=1, checkpoint=str(ck), executor="serial",
+    assert RT.make_data(blind, tmp_path / "rs_blind", passes=1, checkpoint=str(ck), executor="serial",
                        cache=tmp_path / "cache", progress=False) == 0
-    empty = R.load_data(tmp_path / "rs_blind")
+    empty = RT.load_data(tmp_path / "rs_blind")
     assert len(empty["y"]) == 0 and empty["scal"].shape == (0, R.N_SCALARS)
     (written,) = (tmp_path / "rs_blind").iterdir()
     stamp = written.stat().st_mtime_ns
-    R.make_data(blind, tmp_path / "rs_blind", passes=1, checkpoint=str(ck), executor="serial",
+    RT.make_data(blind, tmp_path / "rs_blind", passes=1, checkpoint=str(ck), executor="serial",
                 cache=tmp_path / "cache", progress=False)
     assert written.stat().st_mtime_ns == stamp  # skipped, not redone
