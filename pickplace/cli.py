@@ -1,6 +1,6 @@
 """Command line.
 
-  pickplace run SCENARIO.yaml [--duration S] [--meshcat] [--record FILE.html]
+  pickplace run SCENARIO.yaml [--duration S] [--attempts N] [--out DIR] [--meshcat] [--record FILE.html]
   pickplace experiment EXPERIMENT.yaml --generator contact_graspnet|antipodal|module:Name [--workers N]
                        [--executor local|ray] [--record DIR] [--out DIR]
   pickplace replay EXPERIMENT.yaml --reference results/contact_graspnet --generator antipodal --out DIR
@@ -26,12 +26,10 @@ def _run(args: argparse.Namespace) -> int:
     if args.meshcat:
         meshcat = local_meshcat()
         print(f"Meshcat is live at {meshcat.web_url()}", flush=True)
-    result = simulate(scenario, duration=args.duration, meshcat=meshcat, record=args.record,
-                      progress=not args.quiet)
-    print(f"simulated {result.simulated_time:.2f} s in {result.wall_time:.2f} s wall "
-          f"(real-time factor {result.realtime_factor:.2f}; build {result.build_time:.2f} s)")
-    if args.record:
-        print(f"Meshcat playback written to {args.record} (open it in a browser; works offline)")
+    if scenario.targets and args.duration is None:
+        _pick_targets(args, scenario, meshcat)
+    else:
+        _simulate(args, scenario, meshcat, simulate)
     if args.meshcat and args.wait:
         print("Meshcat stays up; press Ctrl+C to quit.", flush=True)
         try:
@@ -40,6 +38,56 @@ def _run(args: argparse.Namespace) -> int:
         except KeyboardInterrupt:
             pass
     return 0
+
+
+def _pick_targets(args: argparse.Namespace, scenario, meshcat) -> None:
+    """The scenario's targets in order, each with up to ``--attempts`` attempts (the experiment's protocol, its
+    rows in ``--out``/attempts.jsonl); one line per target and a summary."""
+    import shutil
+    import tempfile
+
+    from pickplace.experiment import ExperimentConfig, check_ranges, run_scene
+
+    config = ExperimentConfig(scenes=[str(args.scenario)], max_attempts=args.attempts,
+                              max_attempt_time=args.max_attempt_time, seed=scenario.random_seed)
+    check_ranges(config, "command line (--attempts, --max-attempt-time)")
+    out = args.out if args.out is not None else Path("out") / args.scenario.stem
+    results = out / "attempts.jsonl"
+    if results.is_file() and not args.resume:
+        results.unlink()
+    out.mkdir(parents=True, exist_ok=True)
+    generator = scenario.grasp_generator.kind
+    logging.getLogger("drake").setLevel(logging.WARNING)  # the collision checker's per-attempt notices
+
+    def progress(row):
+        print(f"  {row['target']} attempt {row['attempt']}: {row['cause']} ({row['wall_time']:.0f} s)", flush=True)
+
+    with tempfile.TemporaryDirectory() as tmp:
+        record_dir = Path(tmp) if args.record else None
+        rows = run_scene(args.scenario, 1, generator, config, results, record_dir, progress=progress,
+                         meshcat=meshcat)
+        if args.record:
+            args.record.parent.mkdir(parents=True, exist_ok=True)
+            shutil.move(str(Path(tmp) / f"{args.scenario.stem}.html"), args.record)
+    picked = 0
+    for target in scenario.targets:
+        mine = [r for r in rows if r["target"] == target]
+        ok = any(r["success"] for r in mine)
+        picked += ok
+        print(f"{target}: {'picked' if ok else 'not picked'} in {len(mine)} attempt{'s' * (len(mine) != 1)}"
+              + ("" if ok or not mine else f" (last: {mine[-1]['cause']})"))
+    print(f"{generator}: picked {picked} of {len(scenario.targets)} targets in {len(rows)} attempts; rows in {results}")
+    if args.record:
+        print(f"Meshcat playback written to {args.record} (open it in a browser; works offline)")
+
+
+def _simulate(args: argparse.Namespace, scenario, meshcat, simulate) -> None:
+    result = simulate(scenario, duration=args.duration, meshcat=meshcat, record=args.record,
+                      progress=not args.quiet)
+    print(f"simulated {result.simulated_time:.2f} s in {result.wall_time:.2f} s wall "
+          f"(real-time factor {result.realtime_factor:.2f}; build {result.build_time:.2f} s)")
+    if args.record:
+        print(f"Meshcat playback written to {args.record} (open it in a browser; works offline)")
 
 
 def _experiment(args: argparse.Namespace) -> int:
@@ -114,9 +162,15 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="pickplace", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", required=True)
-    run = sub.add_parser("run", help="simulate a scenario file")
+    run = sub.add_parser("run", help="pick a scenario's targets (or, without targets or with --duration, simulate it)")
     run.add_argument("scenario", type=Path, help="scenario YAML file")
-    run.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the scenario's)")
+    run.add_argument("--duration", type=float, default=None,
+                     help="only simulate this many seconds, picking nothing (default: pick the targets, or simulate "
+                          "the scenario's simulation_duration when it has none)")
+    run.add_argument("--attempts", type=int, default=2, help="attempts per target (the paper's protocol: 2)")
+    run.add_argument("--max-attempt-time", type=float, default=60.0, help="simulated seconds per attempt")
+    run.add_argument("--out", type=Path, default=None, help="folder of the attempt rows (default out/<scenario>)")
+    run.add_argument("--resume", action="store_true", help="keep the attempts already in --out and continue")
     run.add_argument("--meshcat", action="store_true", help="serve live Meshcat visualisation on localhost")
     run.add_argument("--wait", action="store_true", help="with --meshcat: keep serving after the simulation")
     run.add_argument("--record", type=Path, default=None, metavar="FILE.html",

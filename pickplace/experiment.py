@@ -247,19 +247,20 @@ def initial_poses(scenario: Scenario) -> dict[str, list[float]]:
 
 
 def run_scene(scene_path: Path, scene_index: int, generator: str, config: ExperimentConfig, results: Path,
-              record_dir: Path | None = None, progress=None, commit: str = "") -> list[dict]:
+              record_dir: Path | None = None, progress=None, commit: str = "", meshcat=None) -> list[dict]:
     """Runs (or resumes) the protocol on one scene; appends each attempt to `results` (JSONL), tagged with
-    the code's `commit`."""
+    the code's `commit`. `record_dir`: write the scene's Meshcat playback there; `meshcat`: show the attempts
+    in this (live) Meshcat."""
     scenario = load_scenario(scene_path)
     scene_name = scene_path.stem
     drop_torn_tail(results)
     done = [r for r in read_results(results) if r["scene"] == scene_name]
     generate = None
-    meshcat = None
     clock = 0.0  # simulated time at which the next attempt starts (attempts follow each other when recording)
     if record_dir is not None:
-        from pickplace.station import local_meshcat
-        meshcat = local_meshcat()
+        if meshcat is None:
+            from pickplace.station import local_meshcat
+            meshcat = local_meshcat()
         meshcat.StartRecording(frames_per_second=30.0, set_visualizations_while_recording=False)
     poses = done[-1]["poses_after"] if done else initial_poses(scenario)
     finished = {(r["target"], r["attempt"]) for r in done}
@@ -292,7 +293,7 @@ def run_scene(scene_path: Path, scene_index: int, generator: str, config: Experi
                 break
         if target in poses and not any(r["success"] for r in out if r["target"] == target):
             poses = {n: p for n, p in poses.items() if n != target}  # removed after its failed attempts
-    if meshcat is not None:
+    if record_dir is not None:
         from pickplace.simulation import write_recording
         write_recording(meshcat, record_dir / f"{scene_name}.html")
     return out

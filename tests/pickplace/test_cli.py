@@ -54,3 +54,27 @@ def test_finished_attempts_are_counted_from_the_per_scene_files(tmp_path):
         for i in range(n):
             append_result(tmp_path / "attempts" / f"{scene}.jsonl", {"scene": scene, "target": str(i), "attempt": 1})
     assert finished_attempts(tmp_path) == 5
+
+
+def test_run_with_targets_reports_each_target(tmp_path, repo, capsys):
+    """`pickplace run` on a scenario with targets follows the experiment's protocol (run_scene, tested in
+    test_experiment) and says per target what happened; here it resumes rows already there, so nothing moves."""
+    from pickplace.cli import main
+
+    rows = [{"scene": "smoke", "target": "tomato_soup_can", "attempt": 1, "success": False, "cause": "missed",
+             "poses_after": {"tomato_soup_can": [0.55, 0.1, 0.0, 0, 0, 0], "sugar_box": [0.58, -0.1, 0.0, 0, 0, 90]},
+             "wall_time": 3.0},
+            {"scene": "smoke", "target": "tomato_soup_can", "attempt": 2, "success": True, "cause": "success",
+             "poses_after": {"sugar_box": [0.58, -0.1, 0.0, 0, 0, 90]}, "wall_time": 4.0},
+            {"scene": "smoke", "target": "sugar_box", "attempt": 1, "success": False, "cause": "none_feasible",
+             "poses_after": {"sugar_box": [0.58, -0.1, 0.0, 0, 0, 90]}, "wall_time": 2.0},
+            {"scene": "smoke", "target": "sugar_box", "attempt": 2, "success": False, "cause": "dropped_off_table",
+             "poses_after": {}, "wall_time": 2.0}]
+    (tmp_path / "attempts.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    assert main(["run", str(repo / "scenarios" / "smoke.yaml"), "--out", str(tmp_path), "--resume"]) == 0
+    out = capsys.readouterr().out
+    assert "tomato_soup_can: picked in 2 attempts" in out
+    assert "sugar_box: not picked in 2 attempts (last: dropped_off_table)" in out
+    assert "picked 1 of 2 targets in 4 attempts" in out
+    assert main(["run", str(repo / "scenarios" / "smoke.yaml"), "--attempts", "0", "--out", str(tmp_path)]) == 2
+    assert "max_attempts: expected >= 1 and <= 10, got 0" in capsys.readouterr().err

@@ -17,8 +17,8 @@ from pickplace.report import code_versions, write_report
 from pickplace.scenario import ScenarioError, load_scenario
 from pickplace.sequencer import make_grasp_generator
 
-CAUSES = {"success", "no_grasp_on_target", "none_feasible", "planning_failed", "missed", "dropped",
-          "knocked_object_off_table", "target_not_visible", "timeout"}
+CAUSES = {"success", "no_grasp_on_target", "none_feasible", "planning_failed", "missed", "dropped", "dropped_off_table",
+          "knocked_object_off_table", "target_not_visible", "target_moved_before_perception", "timeout"}
 
 
 @pytest.fixture(scope="module")
