@@ -1,6 +1,6 @@
 # Demo: a Franka Panda at a table with eight household objects in clutter, a bin,
 # and one tripod RGB-D camera (RealSense-like, 640x480) facing the table.
-# Run:  pickplace run scenarios/demo.yaml --record out/demo.html
+# Run:  pickplace run scenarios/demo.yaml --record out/demo.html   (picks the targets below)
 # Units: metres, degrees (rotations), seconds. World origin: the Panda base on the table top.
 simulation_duration: 2.0
 random_seed: 7
@@ -43,6 +43,8 @@ objects:
   - name: apple
     model: apple
     X_WO: {translation: [0.78, 0.10, 0.0005]}
+# `pickplace run` picks these into the bin, in this order (at most two attempts each).
+targets: [tomato_soup_can, banana, potted_meat_can, apple]
 cameras:
   - config:
       name: camera0
