@@ -197,10 +197,12 @@ class GraspGeneratorConfig:
         "level_deg": Range(0.0, 90.0, "deg"), "seat_depth": Range(0.0, 0.05, "m")}
     kind: str = "contact_graspnet"  # contact_graspnet | antipodal | module:Name (your own, see README)
     checkpoint: str = ""  # empty: the shipped checkpoint
-    score_threshold: float = 0.23
-    # Contact-GraspNet: a target with fewer than 5 grasps above score_threshold keeps those above this
-    # one (the paper's 0.19; lower gives the filter more candidates on a target the network is unsure of).
-    fallback_threshold: float = 0.19
+    # Contact-GraspNet's score thresholds; null: the checkpoint's calibrated ones (grasping.calibrate), else the
+    # paper's 0.23. A target with fewer than 5 grasps above score_threshold keeps those above fallback_threshold
+    # (null: calibrated, else the paper's 0.19; lower gives the filter more candidates on a target the network
+    # is unsure of).
+    score_threshold: typing.Optional[float] = None
+    fallback_threshold: typing.Optional[float] = None
     # Contact-GraspNet: a target with fewer than 5 grasps even above fallback_threshold keeps this many of
     # its best contacts whatever their score (0: only those above it, as the paper).
     keep_best: int = 20

@@ -113,9 +113,9 @@ def make_grasp_generator(config: GraspGeneratorConfig, kind: str | None = None):
         from grasping.contact_graspnet.inference import ContactGraspNetGenerator
         from grasping.rescore import GraspRescorer
         rescorer = GraspRescorer.from_checkpoint(config.rescorer or None) if config.rescore else None
-        network = ContactGraspNetGenerator.from_checkpoint(config.checkpoint or None,
-                                                           score_threshold=config.score_threshold,
-                                                           fallback_threshold=config.fallback_threshold,
+        thresholds = {k: getattr(config, k) for k in ("score_threshold", "fallback_threshold")
+                      if getattr(config, k) is not None}  # None: the checkpoint's calibrated, else the paper's
+        network = ContactGraspNetGenerator.from_checkpoint(config.checkpoint or None, **thresholds,
                                                            keep_best=config.keep_best,
                                                            max_grasps=config.max_grasps,
                                                            forward_passes=config.forward_passes,

@@ -125,4 +125,5 @@ def load_checkpoint(model_cls: type[ContactGraspNet], path: str | Path | None = 
         if value.is_floating_point() and not torch.isfinite(value).all():
             raise CheckpointError(f"{path}: weight '{key}' contains NaN or inf")
     model.load_state_dict(found, strict=True)
+    model.metadata = data["metadata"]  # plain data: the step, the training config, calibrated inference settings
     return model.eval()

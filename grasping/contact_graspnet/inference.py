@@ -53,6 +53,10 @@ CHECK_PENALTY = 0.3
 """Factor on the score of a selected grasp per cloud check it fails (clear of the cloud, friction cone)."""
 
 
+CALIBRATED = ("score_threshold", "fallback_threshold")
+"""Settings a checkpoint may carry in its metadata under ``inference`` (:mod:`grasping.calibrate`)."""
+
+
 class ContactGraspNetGenerator:
     """Grasp generator around a trained :class:`ContactGraspNet` (see the module docstring).
 
@@ -188,8 +192,14 @@ class ContactGraspNetGenerator:
     @classmethod
     def from_checkpoint(cls, path: str | Path | None = None, device: str | torch.device = "cpu",
                         **kwargs) -> ContactGraspNetGenerator:
-        """A generator around ``ContactGraspNet.from_checkpoint(path)`` (None: the shipped default)."""
-        return cls(ContactGraspNet.from_checkpoint(path, map_location=device), device, **kwargs)
+        """A generator around ``ContactGraspNet.from_checkpoint(path)`` (None: the shipped default). The score
+        thresholds that :mod:`grasping.calibrate` stored in the checkpoint replace the paper's defaults, unless
+        either threshold is given here."""
+        model = ContactGraspNet.from_checkpoint(path, map_location=device)
+        calibrated = getattr(model, "metadata", {}).get("inference", {})
+        if not any(k in kwargs for k in CALIBRATED):
+            kwargs = {**{k: calibrated[k] for k in CALIBRATED if k in calibrated}, **kwargs}
+        return cls(model, device, **kwargs)
 
     def predict(self, points_C: np.ndarray, segments: np.ndarray | None = None, local_regions: bool | None = None,
                 seed: int = 0, frame: str = "C", up_C: np.ndarray | None = None) -> GraspSet:

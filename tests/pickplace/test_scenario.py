@@ -160,9 +160,10 @@ def test_grasp_generator_defaults_match_the_generator():
 
     own = {k: p.default for k, p in inspect.signature(ContactGraspNetGenerator).parameters.items()}
     config = GraspGeneratorConfig()
-    for key in ("score_threshold", "fallback_threshold", "keep_best", "max_grasps", "refine_widths", "cloud_check",
+    for key in ("keep_best", "max_grasps", "refine_widths", "cloud_check",
                 "top_down_weight", "seat_depth", "shadow_depth", "own_shadow_depth"):
         assert getattr(config, key) == own[key], key
+    assert config.score_threshold is None and config.fallback_threshold is None  # the checkpoint's, else the paper's
     assert np.radians(config.reorient_deg) == pytest.approx(own["reorient"])
     assert np.radians(config.level_deg) == pytest.approx(own["level"])
     assert list(config.region_edge) == list(own["region_edge"])
