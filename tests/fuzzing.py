@@ -253,6 +253,26 @@ def experiment_case(rng: random.Random) -> Case:
     return Case("experiment", mode == "inside", key, dump(raw), what=f"{mode} {raw.get(key, '')!r}"[:60])
 
 
+def _attempt(case: Case, call, error: type, names_it) -> tuple[str, str, object]:
+    """Run ``call()`` under the time limit: ("returned", "", its result), or the outcome of the error it raised:
+    refused_valid, unnamed (``names_it(message)`` false, or several lines), ok (an invalid case refused as it
+    should be), hang or traceback (anything but ``error``)."""
+    try:
+        with _time_limit(TIME_LIMIT):
+            return "returned", "", call()
+    except _Hang:
+        return "hang", case.what, None
+    except error as exc:
+        msg = str(exc)
+        if case.valid:
+            return "refused_valid", f"{case.what}: {msg}"[:300], None
+        if "\n" in msg or not names_it(msg):
+            return "unnamed", f"{case.key} {case.what}: {msg}"[:300], None
+        return "ok", "", None
+    except Exception as exc:  # anything else is a traceback a user would see
+        return "traceback", f"{case.key} {case.what}: {type(exc).__name__}: {exc}"[:300], None
+
+
 def run_file_case(case: Case, folder: Path) -> tuple[str, str]:
     """(outcome, detail): ok, accepted_invalid, refused_valid, traceback, hang, unnamed (an error that does not
     name the key or spans lines)."""
@@ -262,21 +282,11 @@ def run_file_case(case: Case, folder: Path) -> tuple[str, str]:
     path = folder / f"fuzz_{case.kind}.yaml"
     path.write_text(case.text)
     loader = load_scenario if case.kind == "scenario" else load_experiment
-    try:
-        with _time_limit(TIME_LIMIT):
-            loader(path)
-    except _Hang:
-        return "hang", case.what
-    except ScenarioError as exc:
-        if case.valid:
-            return "refused_valid", f"{case.what}: {exc}"
-        msg = str(exc)
-        named = case.key.split("[")[0] if case.key else ""
-        if "\n" in msg or not msg.startswith(str(path)) or (named and named not in msg):
-            return "unnamed", f"{case.key} {case.what}: {msg}"
-        return "ok", ""
-    except Exception as exc:  # anything else is a traceback a user would see
-        return "traceback", f"{case.key} {case.what}: {type(exc).__name__}: {exc}"[:300]
+    named = case.key.split("[")[0] if case.key else ""
+    outcome, detail, _ = _attempt(case, lambda: loader(path), ScenarioError,
+                                  lambda msg: msg.startswith(str(path)) and (not named or named in msg))
+    if outcome != "returned":
+        return outcome, detail
     return ("ok", "") if case.valid else ("accepted_invalid", f"{case.key} {case.what}")
 
 
@@ -344,20 +354,10 @@ def run_predict_case(case: Case, generator) -> tuple[str, str]:
     grasps for a degenerate cloud)."""
     from grasping import gripper
 
-    try:
-        with _time_limit(TIME_LIMIT):
-            grasps = generator.predict(**case.call)
-    except _Hang:
-        return "hang", case.what
-    except ValueError as exc:
-        if case.valid:
-            return "refused_valid", f"{case.what}: {exc}"
-        msg = str(exc)
-        if "\n" in msg or case.key not in msg:
-            return "unnamed", f"{case.key} {case.what}: {msg}"[:300]
-        return "ok", ""
-    except Exception as exc:
-        return "traceback", f"{case.key} {case.what}: {type(exc).__name__}: {exc}"[:300]
+    outcome, detail, grasps = _attempt(case, lambda: generator.predict(**case.call), ValueError,
+                                       lambda msg: case.key in msg)
+    if outcome != "returned":
+        return outcome, detail
     if not case.valid:
         return "accepted_invalid", f"{case.key} {case.what}"
     if case.key == "empty":
