@@ -66,3 +66,22 @@ def small_config():
 def randomise_batch_norm():
     """Function that randomises the batch-norm statistics of a module."""
     return _randomise_batch_norm
+
+
+class _Payload:
+    """Pickled, it would run ``touch MARKER`` when unpickled."""
+
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        import os
+        return os.system, (f"touch {self.marker}",)
+
+
+@pytest.fixture
+def pickled_payload(tmp_path):
+    """(object whose unpickling would create a file, that file's path)."""
+    marker = tmp_path / "pwned"
+    return _Payload(marker), marker
+

@@ -138,22 +138,11 @@ def test_wrong_dtype_and_sparse_weights_are_refused(trained, tmp_path):
         ContactGraspNet.from_checkpoint(path)
 
 
-class _Payload:
-    """Pickled, it would run ``touch`` on load."""
-
-    def __init__(self, marker):
-        self.marker = marker
-
-    def __reduce__(self):
-        import os
-        return os.system, (f"touch {self.marker}",)
-
-
-def test_a_pickled_payload_runs_nothing_and_is_refused(trained, tmp_path):
-    marker = tmp_path / "pwned"
+def test_a_pickled_payload_runs_nothing_and_is_refused(trained, tmp_path, pickled_payload):
+    payload, marker = pickled_payload
     path = save_checkpoint(trained, tmp_path / "cgn.pt")
     data = torch.load(path, weights_only=True)
-    data["metadata"]["x"] = _Payload(marker)
+    data["metadata"]["x"] = payload
     torch.save(data, path)
     with pytest.raises(CheckpointError, match=r"cgn\.pt: not a readable checkpoint"):
         ContactGraspNet.from_checkpoint(path)

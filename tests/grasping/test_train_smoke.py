@@ -117,21 +117,12 @@ def test_every_shipped_config_builds_its_network():
     assert count(small) < count(medium) == count(paper)   # the point counts change no weight
 
 
-class _Payload:
-    def __init__(self, marker):
-        self.marker = marker
-
-    def __reduce__(self):
-        import os
-        return os.system, (f"touch {self.marker}",)
-
-
-def test_resuming_from_a_train_state_with_a_pickled_payload_runs_nothing(dataset, tmp_path):
+def test_resuming_from_a_train_state_with_a_pickled_payload_runs_nothing(dataset, tmp_path, pickled_payload):
+    payload, marker = pickled_payload
     out = tmp_path / "run"
     T.train(_config(out, dataset, 5), progress=False)
     state = torch.load(out / "train_state.pt", weights_only=True)
-    marker = tmp_path / "pwned"
-    state["extra"] = _Payload(marker)
+    state["extra"] = payload
     torch.save(state, out / "train_state.pt")
     with pytest.raises(Exception, match="Weights only load failed|Unsupported global"):
         T.train(_config(out, dataset, 10), progress=False)
