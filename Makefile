@@ -57,10 +57,12 @@ train-data: $(STAMP)
 train: $(STAMP)
 	$(BIN)/python -m grasping.train --config grasping/configs/cpu_small.yaml
 
-# The long run towards real objects (grasping/configs/real_mixed.yaml), resumed from its committed folder
-# models/contact_graspnet/runs/real_mixed: the validation scenes and the first TRAIN_REAL_MIN training scenes are
-# made (or completed) first, each annotating the objects it uses; training then starts and picks up the rest of
-# the scenes as the generator writes them.
+# The long run towards real objects (TRAIN_REAL_CONFIG: the grasp-quality score target, forked from
+# real_mixed at step 29900), resumed from its committed folder under models/contact_graspnet/runs/: the
+# validation scenes and the first TRAIN_REAL_MIN training scenes are made (or completed) first, each annotating
+# the objects it uses; training then starts and picks up the rest of the scenes as the generator writes them.
+# TRAIN_REAL_CONFIG=grasping/configs/real_mixed.yaml continues the paper-target run instead.
+TRAIN_REAL_CONFIG ?= grasping/configs/real_mixed_grasp.yaml
 TRAIN_REAL_SCENES ?= 2000
 TRAIN_REAL_MIN ?= 40
 MIXED := --layout mixed --annotate-missing
@@ -69,7 +71,7 @@ train-real: $(STAMP)
 	$(GEN) scenes --split heldout --objects 150 --count 40 $(MIXED) --out .cache/grasping/datasets/heldout_mixed --workers 2
 	$(GEN) scenes --split train --objects 1200 --count $(TRAIN_REAL_MIN) $(MIXED) --out .cache/grasping/datasets/train_mixed --workers 2
 	$(GEN) scenes --split train --objects 1200 --count $(TRAIN_REAL_SCENES) $(MIXED) --out .cache/grasping/datasets/train_mixed > .cache/grasping/train_mixed_scenes.log 2>&1 & \
-	  $(BIN)/python -m grasping.train --config grasping/configs/real_mixed.yaml; wait
+	  $(BIN)/python -m grasping.train --config $(TRAIN_REAL_CONFIG); wait
 
 # The learned re-scorer (grasping.rescore) on the shipped network's grasps; needs train-data.
 RESCORE := $(BIN)/python -m grasping.rescore_train
