@@ -91,4 +91,4 @@ ship:
 
 # Malformed scenario / experiment files and predict calls (tests/fuzzing.py): counts in out/fuzz.json.
 fuzz: $(STAMP)
-	$(BIN)/python tests/fuzzing.py --files 2000 --predict 2000 --json out/fuzz.json
+	$(BIN)/python tests/fuzzing.py --files 2600 --predict 2600 --json out/fuzz.json

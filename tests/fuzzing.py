@@ -1,6 +1,6 @@
 """Malformed-input fuzzing of the scenario / experiment loaders and of ``predict`` (issue 22).
 
-    python tests/fuzzing.py [--files 2000] [--predict 2000] [--seed 0] [--json out/fuzz.json]
+    python tests/fuzzing.py [--files 2600] [--predict 2600] [--seed 0] [--json out/fuzz.json]
 
 Each case is one mutation of a valid input, drawn from a ``random.Random`` (the suite's property tests in
 ``test_fuzz.py`` drive the same functions from hypothesis), with the outcome it must have:
@@ -39,6 +39,8 @@ REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = REPO / "scenarios"
 TIME_LIMIT = 10.0
 """[s] A case that takes longer is a hang."""
+MALFORMED_SHARE = 0.8
+"""Share of predict cases with a malformed argument (the others are degenerate or harmless clouds)."""
 
 
 @dataclass
@@ -300,8 +302,9 @@ def predict_case(rng: random.Random, n: int = 1500) -> Case:
     cloud = table_top_cloud(n, seed=rng.randrange(4)).points_C
     segments = np.where(cloud[:, 2] < cloud[:, 2].max() - 0.01, 0, -1).astype(np.int64)
     call = {"points_C": cloud, "segments": segments, "seed": rng.randrange(100), "up_C": [0.0, -0.6, -0.8]}
-    mode = rng.choice(["shape", "dtype", "huge", "segments_shape", "segments_dtype", "up", "seed",
-                       "identical", "few", "all_nan", "permute", "nan_rows", "subset", "no_segments"])
+    malformed = ["shape", "dtype", "huge", "segments_shape", "segments_dtype", "up", "seed"]
+    fine = ["identical", "few", "all_nan", "permute", "nan_rows", "subset", "no_segments"]
+    mode = rng.choice(malformed if rng.random() < MALFORMED_SHARE else fine)
     key, valid = "", True
     if mode == "shape":
         call["points_C"] = rng.choice([cloud[:, :2], cloud.reshape(-1), cloud[None], np.zeros((0,))])
@@ -399,8 +402,8 @@ OUTCOMES = ("ok", "traceback", "hang", "accepted_invalid", "refused_valid", "unn
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--files", type=int, default=2000, help="scenario and experiment files (3 : 1)")
-    p.add_argument("--predict", type=int, default=2000, help="predict calls, half per generator")
+    p.add_argument("--files", type=int, default=2600, help="scenario and experiment files (3 : 1)")
+    p.add_argument("--predict", type=int, default=2600, help="predict calls, half per generator")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", default="out/fuzz.json")
     a = p.parse_args(argv)
@@ -413,6 +416,7 @@ def main(argv: list[str] | None = None) -> int:
 
     rng = random.Random(a.seed)
     counts = {k: {o: 0 for o in OUTCOMES} for k in ("scenario", "experiment", "predict")}
+    malformed = {k: 0 for k in counts}
     examples: dict[str, list[str]] = {}
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(dir=SCENARIOS, prefix=".fuzz-") as tmp:  # scene paths resolve beside it
@@ -420,6 +424,7 @@ def main(argv: list[str] | None = None) -> int:
             case = experiment_case(rng) if i % 4 == 3 else scenario_case(rng)
             outcome, detail = run_file_case(case, Path(tmp))
             counts[case.kind][outcome] += 1
+            malformed[case.kind] += not case.valid
             if outcome != "ok":
                 examples.setdefault(outcome, []).append(detail)
     generators = [AntipodalGenerator(), ContactGraspNetGenerator.from_checkpoint()]
@@ -427,15 +432,18 @@ def main(argv: list[str] | None = None) -> int:
         case = predict_case(rng)
         outcome, detail = run_predict_case(case, generators[i % 2])
         counts["predict"][outcome] += 1
+        malformed["predict"] += not case.valid
         if outcome != "ok":
             examples.setdefault(outcome, []).append(detail)
     failures = sum(n for k in counts.values() for o, n in k.items() if o != "ok")
     result = {"date": time.strftime("%Y-%m-%d"), "seed": a.seed, "seconds": round(time.perf_counter() - t0, 1),
-              "counts": counts, "failures": failures, "examples": {k: v[:10] for k, v in examples.items()}}
+              "counts": counts, "malformed": malformed, "failures": failures,
+              "examples": {k: v[:10] for k, v in examples.items()}}
     Path(a.json).parent.mkdir(parents=True, exist_ok=True)
     Path(a.json).write_text(json.dumps(result, indent=1))
     for kind, c in counts.items():
-        print(f"{kind:10s} " + "  ".join(f"{o} {n}" for o, n in c.items()))
+        print(f"{kind:10s} {sum(c.values())} cases ({malformed[kind]} malformed): "
+              + "  ".join(f"{o} {n}" for o, n in c.items()))
     for outcome, details in examples.items():
         print(f"{outcome}: {len(details)}, e.g. {details[0]}")
     return 1 if failures else 0
