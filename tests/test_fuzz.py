@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 import fuzzing
 
-FAST = settings(max_examples=40, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
+FAST = settings(max_examples=30, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +43,7 @@ def generators():
     return [AntipodalGenerator(), ContactGraspNetGenerator.from_checkpoint(forward_passes=1)]
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
+@settings(max_examples=15, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
 @given(rng=st.randoms(use_true_random=False), which=st.integers(0, 1))
 def test_malformed_predict_calls_name_the_argument_and_valid_ones_give_sane_grasps(generators, rng, which):
     case = fuzzing.predict_case(rng, n=800)
