@@ -84,7 +84,7 @@ def control_points(X: Tensor, symmetric: bool = False) -> Tensor:
     return v @ X[..., :3, :3].transpose(-1, -2) + X[..., None, :3, 3]
 
 
-def _nearest_label(X_pred: Tensor, X_gt: Tensor) -> tuple[Tensor, Tensor]:
+def _nearest_label(X_pred: Tensor, X_gt: Tensor) -> Tensor:
     """(P, L) mean control-point distances of the poses X_pred (P, 4, 4) to the label poses X_gt (L, 4, 4),
     the smaller of the two symmetric forms."""
     pred = control_points(X_pred)
