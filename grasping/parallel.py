@@ -24,6 +24,11 @@ from typing import Any
 EXECUTORS = ("serial", "local", "ray")
 
 
+class WorkerDied(RuntimeError):
+    """A worker process of the local pool ended abruptly (killed, out of memory) while tasks were running; the
+    pool's other workers are stopped with it. What tasks wrote before is kept: a resumable job reruns."""
+
+
 def ray_available() -> bool:
     try:
         import ray  # noqa: F401
@@ -32,26 +37,25 @@ def ray_available() -> bool:
     return True
 
 
-def _die_with_parent() -> None:
-    """Ask Linux to kill this worker when the process that started it dies (even by SIGKILL), so that no worker
-    keeps running, and appending results, after its run was killed; elsewhere a no-op."""
+def _die_with_parent(parent: int) -> None:
+    """Ask Linux to kill this worker when the process `parent` that started it dies (even by SIGKILL), so that no
+    worker keeps running, and appending results, after its run was killed; elsewhere a no-op."""
     if not sys.platform.startswith("linux"):
         return
     import ctypes
     import signal
 
-    parent = os.getppid()
     try:
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
     except (OSError, AttributeError):  # pragma: no cover - no libc prctl
         return
-    if os.getppid() != parent:  # the parent died before the request took effect
+    if os.getppid() != parent:  # the parent died before the request took effect (this worker was reparented)
         os._exit(1)
 
 
-def _init_worker() -> None:
-    _die_with_parent()
+def _init_worker(parent: int) -> None:
+    _die_with_parent(parent)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     os.environ.setdefault("MKL_NUM_THREADS", "1")
     try:
@@ -81,14 +85,18 @@ def map_tasks(fn: Callable[[Any], Any], items: Iterable[Any], executor: str = "l
         return
     if executor == "local":
         with cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                                    initializer=_init_worker) as pool:
+                                    initializer=_init_worker, initargs=(os.getpid(),)) as pool:
             futures = {pool.submit(fn, item): i for i, item in enumerate(items)}
-            if ordered:
-                for fut, i in sorted(futures.items(), key=lambda kv: kv[1]):
+            done = sorted(futures.items(), key=lambda kv: kv[1]) if ordered else (
+                (fut, futures[fut]) for fut in cf.as_completed(futures))
+            try:
+                for fut, i in done:
                     yield i, fut.result()
-            else:
-                for fut in cf.as_completed(futures):
-                    yield futures[fut], fut.result()
+            except cf.process.BrokenProcessPool:
+                finished = sum(f.done() and not f.cancelled() and f.exception() is None for f in futures)
+                raise WorkerDied(f"a worker process ended abruptly (killed or out of memory) with "
+                                 f"{len(futures) - finished} of {len(futures)} tasks unfinished; "
+                                 f"rerun to resume from what was written") from None
         return
     yield from _map_ray(fn, items, workers, ordered, address)
 

@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+from grasping.parallel import WorkerDied
 from pickplace.scenario import ScenarioError, check_generator_name, load_scenario
 
 
@@ -206,6 +207,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ScenarioError, FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except WorkerDied as e:  # a worker was killed: the rows written so far stay, a rerun resumes
+        print(f"error: {e}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

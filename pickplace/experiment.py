@@ -15,6 +15,7 @@ JSONL file, including the object poses it left behind; rerunning resumes from th
 import json
 import logging
 import math
+import os
 import subprocess
 import time
 import typing
@@ -34,9 +35,9 @@ from pickplace.scenario import (
     _transform,
     check_ranges,
     in_bin,
-    on_table,
     load_scenario,
     load_typed_yaml,
+    on_table,
 )
 from pickplace.sequencer import EMPTY_HAND_WIDTH, Cause, PickSequencer, make_grasp_generator
 from pickplace.station import make_station
@@ -341,26 +342,50 @@ def finished_attempts(out_dir: Path) -> int:
     return sum(len(read_results(f)) for f in sorted((Path(out_dir) / "attempts").glob("*.jsonl")))
 
 
-def json_line(row: dict) -> str:
-    """``row`` as one line of strict JSON: NaN and inf (values not measured, e.g. the hand's width after a lift
-    that never happened) become null, which every JSON parser reads."""
-    def finite(value):
-        if isinstance(value, float) and not math.isfinite(value):
+def strict_json(value, indent: int | None = None) -> str:
+    """`value` as strict JSON: NaN and inf (values not measured, e.g. the hand's width after a lift that never
+    happened) become null, which every JSON parser reads."""
+    def finite(v):
+        if isinstance(v, float) and not math.isfinite(v):
             return None
-        if isinstance(value, dict):
-            return {k: finite(v) for k, v in value.items()}
-        if isinstance(value, (list, tuple)):
-            return [finite(v) for v in value]
-        return value
+        if isinstance(v, dict):
+            return {k: finite(x) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [finite(x) for x in v]
+        return v
 
-    return json.dumps(finite(row), allow_nan=False) + "\n"
+    return json.dumps(finite(value), indent=indent, allow_nan=False)
+
+
+def json_line(row: dict) -> str:
+    """``row`` as one line of strict JSON (strict_json)."""
+    return strict_json(row) + "\n"
 
 
 def append_result(path: Path, row: dict) -> None:
+    """Appends `row` as one line with a single write and waits until it is on disk (fsync), so that a kill
+    leaves every earlier row intact and at most this one torn (drop_torn_tail removes it on resume)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a") as f:
-        f.write(json_line(row))
+    data = json_line(row).encode()
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        written = os.write(fd, data)
+        while written < len(data):  # a regular file takes it at once; a short write is finished, never dropped
+            written += os.write(fd, data[written:])
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def write_atomically(path: Path, text: str) -> None:
+    """`path` holds either its old content or all of `text`, never a part, whenever the process is killed."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "w") as f:
+        f.write(text)
         f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
 
 
 def _scene_task(task):
@@ -394,7 +419,7 @@ def run_experiment(experiment_path: Path, generator: str, out_dir: Path, workers
             bar.update(1)
     rows = [r for p in scenes for r in read_results(out_dir / "attempts" / f"{p.stem}.jsonl")]
     merged = out_dir / "attempts.jsonl"
-    merged.write_text("".join(json_line(r) for r in rows))
+    write_atomically(merged, "".join(json_line(r) for r in rows))
     earlier = sorted({r.get("commit", "") for r in rows} - {commit})
     if earlier:
         log.warning("%s: %s holds attempts of other code versions too: %s (now %s)", generator, merged,

@@ -15,13 +15,22 @@ Output folder: ``attempts/<scene>.jsonl`` (appended per attempt; rerunning skips
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 from pathlib import Path
 
-from pickplace.experiment import (append_result, attempt_seed, code_version, initial_poses, load_experiment,
-                                  read_results, run_attempt)
+from pickplace.experiment import (
+    append_result,
+    attempt_seed,
+    code_version,
+    initial_poses,
+    json_line,
+    load_experiment,
+    read_results,
+    run_attempt,
+    strict_json,
+    write_atomically,
+)
 from pickplace.scenario import load_scenario
 from pickplace.sequencer import make_grasp_generator
 
@@ -108,11 +117,11 @@ def replay(experiment_path: Path, reference_dir: Path, generator: str, out_dir: 
             bar.update(1)
     order = {(s["scene"], s["target"]): i for i, s in enumerate(states)}
     out = sorted((r for t in tasks for r in read_results(t[4])), key=lambda r: order[(r["scene"], r["target"])])
-    (out_dir / "replay.jsonl").write_text("".join(json.dumps(r) + "\n" for r in out))
+    write_atomically(out_dir / "replay.jsonl", "".join(json_line(r) for r in out))
     summary = compare(out)
     summary.update(generator=generator, reference=str(reference_dir), reference_commits=reference_commits,
                    commit=commit)
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    write_atomically(out_dir / "summary.json", strict_json(summary, indent=1) + "\n")
     log.info("replay %s: %d attempts in %.0f s", generator, len(out), time.perf_counter() - t0)
     return out
 

@@ -2,12 +2,11 @@
 breakdown, failure causes, timings, PNG plots; next to each other for every generator run."""
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
-from pickplace.experiment import DISPLACED
+from pickplace.experiment import DISPLACED, strict_json, write_atomically
 
 PAPER = {"Contact-GraspNet (paper, real robot)": (90.20, 84.31, 59),
          "6-DOF GraspNet + CollisionNet (paper)": (80.39, 68.63, 67)}
@@ -78,7 +77,7 @@ def write_report(results_dir: Path, summaries: dict[str, dict], rows: dict[str, 
     """Writes results_dir/report.md, summary.json and the plots; returns the report path."""
     results_dir = Path(results_dir)
     results_dir.mkdir(parents=True, exist_ok=True)
-    (results_dir / "summary.json").write_text(json.dumps(summaries, indent=1) + "\n")
+    write_atomically(results_dir / "summary.json", strict_json(summaries, indent=1) + "\n")
     plots = _plots(summaries, rows, results_dir)
     lines = ["# Cluttered-table pick experiment", ""]
     versions = code_versions(rows)
@@ -137,5 +136,5 @@ def write_report(results_dir: Path, summaries: dict[str, dict], rows: dict[str, 
                 cells.append(", ".join("ok" if r["success"] else r["cause"] for r in tries) or "-")
             lines.append(f"| {scene} | {target} | {fraction:.2f} | " + " | ".join(cells) + " |")
     path = results_dir / "report.md"
-    path.write_text("\n".join(lines) + "\n")
+    write_atomically(path, "\n".join(lines) + "\n")
     return path

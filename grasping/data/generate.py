@@ -28,7 +28,7 @@ from tqdm import tqdm
 
 from grasping.data.annotate import DEFAULT_CACHE, annotate_cached, is_current, mesh_dir
 from grasping.data.objects import import_mesh, imported_mesh_ids, mesh_name, object_id
-from grasping.parallel import add_executor_arguments, map_tasks
+from grasping.parallel import WorkerDied, add_executor_arguments, map_tasks
 
 
 def _annotate_task(args):
@@ -158,8 +158,12 @@ def main(argv: list[str] | None = None) -> int:
             s.add_argument("--out", default=None)
     a = p.parse_args(argv)
     np.set_printoptions(precision=4)
-    return {"import-meshes": cmd_import_meshes, "annotate": cmd_annotate, "scenes": cmd_scenes,
-            "physics": cmd_physics}[a.cmd](a)
+    try:
+        return {"import-meshes": cmd_import_meshes, "annotate": cmd_annotate, "scenes": cmd_scenes,
+                "physics": cmd_physics}[a.cmd](a)
+    except WorkerDied as e:  # what finished is cached; a rerun goes on from there
+        print(f"error: {e}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -49,3 +49,35 @@ def test_workers_die_when_the_run_is_killed(tmp_path):
     while any(_alive(w) for w in workers) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not any(_alive(w) for w in workers), "a worker outlived the killed run"
+
+
+def _sleep_task(args):
+    directory, i = args
+    open(os.path.join(directory, f"worker_{os.getpid()}"), "w").close()
+    time.sleep(60)
+    return i
+
+
+def test_a_killed_worker_is_one_clear_error_and_stops_the_others(tmp_path):
+    from grasping.parallel import WorkerDied, map_tasks
+
+    def kill_one():
+        deadline = time.monotonic() + 120
+        while len(list(tmp_path.glob("worker_*"))) < 2 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        os.kill(int(sorted(tmp_path.glob("worker_*"))[0].name.split("_")[1]), signal.SIGKILL)
+
+    import threading
+
+    killer = threading.Thread(target=kill_one)
+    killer.start()
+    t0 = time.monotonic()
+    with pytest.raises(WorkerDied, match=r"ended abruptly .* 2 of 2 tasks unfinished; rerun to resume"):
+        list(map_tasks(_sleep_task, [(str(tmp_path), 0), (str(tmp_path), 1)], executor="local", workers=2))
+    killer.join()
+    assert time.monotonic() - t0 < 50  # it did not wait for the other worker's task to end
+    workers = [int(p.name.split("_")[1]) for p in tmp_path.glob("worker_*")]
+    deadline = time.monotonic() + 10
+    while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(_alive(w) for w in workers)
