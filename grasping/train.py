@@ -145,39 +145,50 @@ def model_config(spec: dict | str) -> ContactGraspNetConfig:
 
 
 class SceneViews:
-    """Random access to the (scene, view) samples of a dataset folder, with a small file cache."""
+    """Random access to the (scene, view) samples of one dataset folder or of several (their scenes in the
+    order given, folder by folder), with a small file cache."""
 
-    def __init__(self, folder: str | Path, max_open: int = 64):
-        self.folder = Path(folder)
-        if not self.folder.is_absolute() and not self.folder.exists():
-            self.folder = REPO / self.folder
-        self.files = sorted(self.folder.glob("scene_*.npz"))
-        self.files = [f for f in self.files if ".tmp" not in f.name]
-        if not self.files:
-            raise FileNotFoundError(f"no scene files in {self.folder}: generate them with "
-                                    "python -m grasping.data.generate scenes ...")
-        meta = json.loads((self.folder / "dataset.json").read_text())
-        self.n_views = int(meta["n_views"])
+    def __init__(self, folder: str | Path | list, max_open: int = 64):
+        folders = [folder] if isinstance(folder, (str, Path)) else list(folder)
+        if not folders:
+            raise ValueError("data.train: expected a dataset folder or a list of them, got an empty list")
+        self.folders = [Path(f) if Path(f).is_absolute() or Path(f).exists() else REPO / f for f in folders]
+        views = set()
+        for f in self.folders:
+            if not self._glob(f):
+                raise FileNotFoundError(f"no scene files in {f}: generate them with "
+                                        "python -m grasping.data.generate scenes ...")
+            views.add(int(json.loads((f / "dataset.json").read_text())["n_views"]))
+        if len(views) != 1:
+            raise ValueError(f"datasets {', '.join(map(str, self.folders))} have different views per scene "
+                             f"({sorted(views)}); use datasets made with the same --views")
+        self.n_views = views.pop()
+        self.files = [p for f in self.folders for p in self._glob(f)]
         self.max_open = max_open
-        self._cache: OrderedDict[int, dict] = OrderedDict()
+        self._cache: OrderedDict[Path, dict] = OrderedDict()
+
+    @staticmethod
+    def _glob(folder: Path) -> list[Path]:
+        return sorted(p for p in folder.glob("scene_*.npz") if ".tmp" not in p.name)
 
     def __len__(self) -> int:
         return len(self.files) * self.n_views
 
     def refresh(self) -> None:
         """Pick up scene files written since (a generator running alongside)."""
-        files = sorted(f for f in self.folder.glob("scene_*.npz") if ".tmp" not in f.name)
+        files = [p for f in self.folders for p in self._glob(f)]
         if len(files) > len(self.files):
             self.files = files
 
     def scene(self, i: int) -> dict:
-        if i in self._cache:
-            self._cache.move_to_end(i)
-            return self._cache[i]
-        with np.load(self.files[i]) as d:
+        path = self.files[i]  # cached by file: a refresh may move a later folder's scenes to new indices
+        if path in self._cache:
+            self._cache.move_to_end(path)
+            return self._cache[path]
+        with np.load(path) as d:
             data = {k: d[k] for k in ("points", "segments", "X_WC", "pos_index", "pos_offsets", "pos_X",
                                       "pos_width")}
-        self._cache[i] = data
+        self._cache[path] = data
         if len(self._cache) > self.max_open:
             self._cache.popitem(last=False)
         return data

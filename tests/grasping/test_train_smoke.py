@@ -159,3 +159,26 @@ def test_roll_augmentation_turns_points_and_labels_alike(dataset):
     p = pos0.astype(bool)
     np.testing.assert_allclose(X1[p, :3, :3], R @ X0[p, :3, :3], atol=1e-4)
     np.testing.assert_allclose(X1[p, :3, 3], X0[p, :3, 3] @ R.T, atol=1e-4)  # contacts stay on their points
+
+
+def test_several_dataset_folders_are_one_training_set(dataset, tmp_path):
+    import shutil
+
+    other = tmp_path / "other"
+    shutil.copytree(dataset, other)
+    (other / "scene_000000.npz").rename(other / "scene_000007.npz")
+    both = T.SceneViews([str(dataset), str(other)], max_open=1)
+    one = T.SceneViews(dataset)
+    assert len(both) == 2 * len(one) and both.n_views == one.n_views
+    assert [p.parent for p in both.files] == [dataset, other]
+    for i in (0, 1, 0):  # through a one-file cache: each index reads its own folder's file
+        np.testing.assert_array_equal(both.view(i * one.n_views)[0], one.view(0)[0])
+    meta = json.loads((other / "dataset.json").read_text())
+    (other / "dataset.json").write_text(json.dumps({**meta, "n_views": meta["n_views"] + 1}))
+    with pytest.raises(ValueError, match="different views per scene"):
+        T.SceneViews([dataset, other])
+    with pytest.raises(ValueError, match="empty list"):
+        T.SceneViews([])
+    cfg = _config(tmp_path / "run", dataset, 3)
+    cfg["data"]["train"] = [str(dataset), str(dataset)]
+    assert T.train(cfg, progress=False)["step"] == 3
