@@ -80,8 +80,9 @@ def time_stages(generator: ContactGraspNetGenerator, points_C: np.ndarray, runs:
             selected, t_select = clock(lambda: generator.select(
                 generator.candidates(grasps, np.full(len(idx), -1), False, "C"), -1))
             _, t_checks = clock(lambda: check_grasps(
-                seat_grasps(refine_widths(selected, points_C), points_C, seat=generator.seat_depth), points_C,
-                segments=segments, shadow_depth=generator.shadow_depth, own_shadow_depth=generator.own_shadow_depth))
+                seat_grasps(refine_widths(selected, points_C), points_C, seat=generator.config.seat_depth), points_C,
+                segments=segments, shadow_depth=generator.config.shadow_depth,
+                own_shadow_depth=generator.config.own_shadow_depth))
             _, t_predict = clock(lambda: generator.predict(points_C, seed=0))
             if run >= warmup:
                 for key, value in zip((*STAGES, "forward", "predict"),

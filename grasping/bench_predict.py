@@ -54,9 +54,7 @@ def generators() -> dict:
     return {
         "pipeline, 8 passes, whole cloud": ContactGraspNetGenerator.from_checkpoint(forward_passes=8),
         "pipeline, local region": ContactGraspNetGenerator.from_checkpoint(local_regions=True),
-        "network alone": ContactGraspNetGenerator.from_checkpoint(
-            refine_widths=False, cloud_check=False, top_down_weight=0.0, reorient=0.0, level=0.0, seat_depth=0.0,
-            keep_best=0),
+        "network alone": ContactGraspNetGenerator.from_checkpoint().network_alone(),
         "antipodal baseline": AntipodalGenerator(),
     }
 

@@ -7,13 +7,15 @@ with ``score_target: grasp`` (:mod:`grasping.contact_graspnet.losses`) scores wh
 good, which is rarer: its scores run lower and the paper's thresholds keep almost nothing. This finds the
 thresholds that keep the same share of the network's output points as 0.23 and 0.19 keep for the shipped
 (paper-target) network on the same kind of views, ``KEEP``, and writes them into the checkpoint's metadata
-(``inference``: score_threshold, fallback_threshold, with how they were found); the file is re-signed and
-replaced atomically. ``ContactGraspNetGenerator.from_checkpoint`` then uses them unless given others.
+(``inference``, the InferenceConfig it carries, with these two thresholds; ``calibration``: how they were
+found); the file is re-signed and replaced atomically. ``ContactGraspNetGenerator.from_checkpoint`` then
+uses them unless given others.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 from pathlib import Path
@@ -53,20 +55,23 @@ def thresholds(scores: np.ndarray, keep: tuple[float, float] = KEEP) -> tuple[fl
 
 
 def calibrate(checkpoint: str | Path, data: str | Path = DEFAULT_DATA, views: int = 48) -> dict:
-    """Measure and write the thresholds of ``checkpoint`` (module docstring); returns its ``inference`` entry."""
+    """Measure and write the thresholds of ``checkpoint`` (module docstring); returns the two thresholds."""
     from grasping.contact_graspnet.checkpoint import save_checkpoint
     from grasping.contact_graspnet.model import ContactGraspNet
+    from grasping.contact_graspnet.settings import checkpoint_inference
 
     path = Path(checkpoint)
     model = ContactGraspNet.from_checkpoint(path)
     hi, lo = thresholds(output_scores(model, data, views))
     metadata = dict(model.metadata)
-    metadata["inference"] = {"score_threshold": round(hi, 5), "fallback_threshold": round(lo, 5),
-                             "calibration": {"keep": list(KEEP), "data": str(data), "views": views}}
+    carried = checkpoint_inference(metadata, where=f"{path}: inference.")
+    metadata["inference"] = dataclasses.replace(carried, score_threshold=round(hi, 5),
+                                                fallback_threshold=round(lo, 5)).to_dict()
+    metadata["calibration"] = {"keep": list(KEEP), "data": str(data), "views": views}
     tmp = path.with_name(path.name + ".tmp")
     save_checkpoint(model, tmp, metadata)
     os.replace(tmp, path)
-    return metadata["inference"]
+    return {k: metadata["inference"][k] for k in ("score_threshold", "fallback_threshold")}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -44,6 +44,7 @@ import numpy as np
 
 from grasping import gripper
 from grasping.cloud import up_in_camera
+from grasping.contact_graspnet.settings import add_inference_arguments, inference_arguments
 from grasping.data import raycast
 from grasping.data import scenes as S
 from grasping.data.annotate import (
@@ -137,32 +138,19 @@ def _labels_at(geo: SceneGeometry, X_WG: np.ndarray, openings: np.ndarray, mu: f
     return out
 
 
-def load_generators(checkpoint: str | None, device: str = "cpu", baseline: bool = True, forward_passes: int = 1,
-                    refine_widths: bool = True, cloud_check: bool = True, top_down_weight: float = 2.0,
-                    reorient_deg: float = 60.0, keep_best: int = 20, seat_depth: float = 0.015,
-                    level_deg: float = 30.0, shadow_depth: float = 0.04, own_shadow_depth: float = 0.01,
-                    rescorer: str | None = None) -> dict:
-    """``rescorer``: a re-scorer checkpoint for Contact-GraspNet (``grasping.rescore``; "" = the shipped one,
-    None = none)."""
+def load_generators(checkpoint: str | None, device: str = "cpu", baseline: bool = True,
+                    rescorer: str | None = None, **settings) -> dict:
+    """Contact-GraspNet from ``checkpoint`` (none: no such row) with the settings the checkpoint carries, any of
+    them replaced by ``settings`` (InferenceConfig fields), and the antipodal baseline. ``rescorer``: a
+    re-scorer checkpoint for Contact-GraspNet (``grasping.rescore``; "" = the shipped one, None = none)."""
     gens = {}
     if checkpoint:
         from grasping.contact_graspnet.inference import ContactGraspNetGenerator
         from grasping.rescore import GraspRescorer
 
-        gens["contact_graspnet"] = ContactGraspNetGenerator.from_checkpoint(checkpoint, device=device,
-                                                                            forward_passes=forward_passes,
-                                                                            refine_widths=refine_widths,
-                                                                            cloud_check=cloud_check,
-                                                                            top_down_weight=top_down_weight,
-                                                                            reorient=np.radians(reorient_deg),
-                                                                            keep_best=keep_best,
-                                                                            seat_depth=seat_depth,
-                                                                            level=np.radians(level_deg),
-                                                                            shadow_depth=shadow_depth,
-                                                                            own_shadow_depth=own_shadow_depth,
-                                                                            rescorer=None if rescorer is None else
-                                                                            GraspRescorer.from_checkpoint(
-                                                                                rescorer or None))
+        gens["contact_graspnet"] = ContactGraspNetGenerator.from_checkpoint(
+            checkpoint, device=device, **settings,
+            rescorer=None if rescorer is None else GraspRescorer.from_checkpoint(rescorer or None))
     if baseline:
         from grasping.antipodal import AntipodalGenerator
 
@@ -466,31 +454,7 @@ def arguments() -> argparse.ArgumentParser:
     p.add_argument("--no-open-wide-retry", action="store_true",
                    help="do not check a grasp whose hand collides at that opening again fully open")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--forward-passes", type=int, default=1, help="Contact-GraspNet resamplings pooled per view")
-    p.add_argument("--no-refine-widths", action="store_true",
-                   help="the network's own widths (default: widened and re-centred on the cloud, grasping.refine)")
-    p.add_argument("--no-cloud-check", action="store_true",
-                   help="the network's own scores (default: grasps the observed cloud rules out are ranked "
-                        "down, grasping.verify)")
-    p.add_argument("--top-down-weight", type=float, default=2.0,
-                   help="Contact-GraspNet's preference for grasps from above (0: off); default %(default)s")
-    p.add_argument("--reorient-deg", type=float, default=60.0,
-                   help="Contact-GraspNet's copies of each grasp turned towards an approach from above, "
-                        "up to this angle (0: none); default %(default)s")
-    p.add_argument("--level-deg", type=float, default=30.0,
-                   help="with --reorient-deg, a second copy of each grasp with its closing axis first turned "
-                        "towards the horizontal by up to this angle (0: none); default %(default)s")
-    p.add_argument("--keep-best", type=int, default=20,
-                   help="an object with fewer than 5 Contact-GraspNet grasps above the fallback threshold keeps "
-                        "this many of its best contacts whatever their score; default %(default)s")
-    p.add_argument("--seat-depth", type=float, default=0.015,
-                   help="slide a Contact-GraspNet grasp along its approach until its pads reach this far (m) "
-                        "past its object's nearest seen point between the fingers (0: off); default %(default)s")
-    p.add_argument("--shadow-depth", type=float, default=0.04,
-                   help="with the cloud check, the hand must also clear this much (m) of the space hidden behind "
-                        "the seen points of other objects (0: the seen points alone); default %(default)s")
-    p.add_argument("--own-shadow-depth", type=float, default=0.01,
-                   help="the same behind the seen points of the grasp's own object; default %(default)s")
+    add_inference_arguments(p)
     p.add_argument("--rescore", action="store_true",
                    help="re-rank Contact-GraspNet's grasps with the learned re-scorer (grasping.rescore)")
     p.add_argument("--rescorer", default="", help="with --rescore, its checkpoint (default: the shipped one)")
@@ -509,23 +473,12 @@ def main(argv: list[str] | None = None) -> int:
     meta = json.loads((Path(a.data) / "dataset.json").read_text())
     if meta.get("split") == "train":
         raise SystemExit("refusing to evaluate on a training-split dataset")
-    if a.forward_passes < 1:
-        raise SystemExit(f"--forward-passes must be >= 1, got {a.forward_passes}")
-    if not 0 <= a.reorient_deg <= 90:
-        raise SystemExit(f"--reorient-deg must be in 0 .. 90 degrees, got {a.reorient_deg}")
-    if not 0 <= a.level_deg <= 90:
-        raise SystemExit(f"--level-deg must be in 0 .. 90 degrees, got {a.level_deg}")
-    if not 0 <= a.seat_depth <= 0.05:
-        raise SystemExit(f"--seat-depth must be in 0 .. 0.05 m, got {a.seat_depth}")
-    for name in ("shadow_depth", "own_shadow_depth"):
-        if not 0 <= getattr(a, name) <= 0.2:
-            raise SystemExit(f"--{name.replace('_', '-')} must be in 0 .. 0.2 m, got {getattr(a, name)}")
-    if a.keep_best < 0:
-        raise SystemExit(f"--keep-best must be >= 0, got {a.keep_best}")
-    gens = load_generators(a.checkpoint, a.device, not a.no_baseline, a.forward_passes, not a.no_refine_widths,
-                           not a.no_cloud_check, a.top_down_weight, a.reorient_deg, a.keep_best, a.seat_depth,
-                           a.level_deg, a.shadow_depth, a.own_shadow_depth,
-                           a.rescorer if a.rescore else None)
+    settings = inference_arguments(a)
+    try:
+        gens = load_generators(a.checkpoint, a.device, not a.no_baseline, a.rescorer if a.rescore else None,
+                               **settings)
+    except ValueError as e:  # an inference setting out of range, named
+        raise SystemExit(f"error: {e}") from None
     if not gens and not a.ground_truth:
         raise SystemExit("nothing to evaluate: give --checkpoint, keep the baseline or ask for --ground-truth")
     if a.opening_margin < 0:
@@ -540,14 +493,8 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").write_text(json.dumps({"data": str(a.data), "checkpoint": a.checkpoint,
                                                   "split": meta.get("split"), "opening_margin": a.opening_margin,
-                                                  "forward_passes": a.forward_passes,
-                                                  "refine_widths": not a.no_refine_widths,
-                                                  "cloud_check": not a.no_cloud_check,
-                                                  "top_down_weight": a.top_down_weight,
-                                                  "reorient_deg": a.reorient_deg, "keep_best": a.keep_best,
-                                                  "seat_depth": a.seat_depth, "level_deg": a.level_deg,
-                                                  "shadow_depth": a.shadow_depth,
-                                                  "own_shadow_depth": a.own_shadow_depth,
+                                                  "inference": gens["contact_graspnet"].config.to_dict()
+                                                  if "contact_graspnet" in gens else None,
                                                   "rescorer": (a.rescorer or "shipped") if a.rescore else None,
                                                   "open_wide_retry": not a.no_open_wide_retry,
                                                   "generators": summary}, indent=1))

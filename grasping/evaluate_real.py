@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from grasping.compare import compare, wilson
+from grasping.contact_graspnet.settings import add_inference_arguments, inference_arguments
 from grasping.data import real
 from grasping.evaluate import GROUND_TRUTH, evaluate, plot, summarize
 from grasping.parallel import add_executor_arguments
@@ -45,22 +46,22 @@ DATASETS = real.REAL_CACHE.parent / "datasets"
 
 
 def make_generators(checkpoint: str | None = None, device: str = "cpu", rows: tuple[str, ...] = ROWS,
-                    local_regions: bool = False, width_quantile: float | None = None) -> dict:
-    """The generators of the ``rows`` (module docstring), by row name; ``local_regions`` and ``width_quantile``
-    are the network's inference settings in both Contact-GraspNet rows
-    (:class:`~grasping.contact_graspnet.inference.ContactGraspNetGenerator`)."""
+                    **settings) -> dict:
+    """The generators of the ``rows`` (module docstring), by row name. Both Contact-GraspNet rows start from
+    the settings the checkpoint carries with ``settings`` (InferenceConfig fields, e.g. local_regions) on top;
+    the network-alone row then turns every step after the network's selection off
+    (:meth:`InferenceConfig.network_alone`), the pipeline row runs 8 passes unless told otherwise."""
     from grasping.antipodal import AntipodalGenerator
     from grasping.contact_graspnet.inference import ContactGraspNetGenerator
 
     unknown = sorted(set(rows) - set(ROWS))
     if unknown:
         raise ValueError(f"rows: unknown row names {unknown}, expected some of {list(ROWS)}")
-    network = {"local_regions": local_regions, "width_quantile": width_quantile}
+
     makers = {
-        "network_alone": lambda: ContactGraspNetGenerator.from_checkpoint(
-            checkpoint, device, forward_passes=1, refine_widths=False, cloud_check=False, top_down_weight=0.0,
-            reorient=0.0, level=0.0, seat_depth=0.0, keep_best=0, **network),
-        "pipeline": lambda: ContactGraspNetGenerator.from_checkpoint(checkpoint, device, forward_passes=8, **network),
+        "network_alone": lambda: ContactGraspNetGenerator.from_checkpoint(checkpoint, device, **settings).network_alone(),
+        "pipeline": lambda: ContactGraspNetGenerator.from_checkpoint(checkpoint, device,
+                                                                     **{"forward_passes": 8, **settings}),
         "antipodal": AntipodalGenerator,
     }
     return {row: makers[row]() for row in ROWS if row in rows}
@@ -191,10 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-physics", action="store_true")
     p.add_argument("--rows", nargs="+", choices=ROWS, default=list(ROWS), help="generator rows to evaluate")
     p.add_argument("--no-ground-truth", action="store_true", help="leave out the ground-truth row")
-    p.add_argument("--local-regions", action="store_true",
-                   help="Contact-GraspNet rows run on each object's local region (ContactGraspNetGenerator)")
-    p.add_argument("--width-quantile", type=float, default=None,
-                   help="Contact-GraspNet rows read widths at this quantile of the width bins (default: argmax)")
+    add_inference_arguments(p)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--write-card", default=None, help="also copy evaluation_real.json to this file")
     add_executor_arguments(p)
@@ -202,10 +200,10 @@ def main(argv: list[str] | None = None) -> int:
     for name in ("views", "clutter_scenes", "clutter_views", "workers"):
         if getattr(a, name) < 1:
             raise SystemExit(f"--{name.replace('_', '-')} must be >= 1, got {getattr(a, name)}")
-    if a.width_quantile is not None and not 0 < a.width_quantile < 1:
-        raise SystemExit(f"--width-quantile must lie in (0, 1), got {a.width_quantile}")
-    gens = make_generators(a.checkpoint, rows=tuple(a.rows), local_regions=a.local_regions,
-                           width_quantile=a.width_quantile)
+    try:
+        gens = make_generators(a.checkpoint, rows=tuple(a.rows), **inference_arguments(a))
+    except ValueError as e:  # an inference setting out of range, named
+        raise SystemExit(f"error: {e}") from None
     results = run(a.split, a.checkpoint, Path(a.out), a.views, a.clutter_scenes, a.clutter_views, a.workers,
                   a.executor, a.seed, not a.no_physics, tuple(a.kinds), generators=gens,
                   ground_truth=not a.no_ground_truth)

@@ -38,6 +38,7 @@ from grasping.contact_graspnet.model import (
     ContactGraspNetConfig,
     SetAbstractionConfig,
 )
+from grasping.contact_graspnet.settings import InferenceConfig
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -421,8 +422,11 @@ def train(cfg: dict, restart: bool = False, progress: bool = True, max_steps: in
 
 
 def _metadata(step: int, cfg: dict, terms: dict) -> dict:
+    """What a training checkpoint carries besides its weights; its inference settings are the defaults until
+    :mod:`grasping.calibrate` replaces its score thresholds."""
     return {"step": step, "train_config": json.loads(json.dumps(cfg)),
-            "losses": {k: float(v) for k, v in terms.items() if isinstance(v, (int, float))}}
+            "losses": {k: float(v) for k, v in terms.items() if isinstance(v, (int, float))},
+            "inference": InferenceConfig().to_dict()}
 
 
 def _checkpoint(model, optimiser, rng, step, cfg, terms, out: Path) -> None:

@@ -32,7 +32,9 @@ from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.sensors import CameraConfig
 from pydrake.visualization import VisualizationConfig
 
+from grasping.contact_graspnet.settings import InferenceOverrides
 from grasping.gripper import COMMAND_MARGIN
+from grasping.ranges import Range
 from pickplace.objects import check_model_file, check_object_model
 
 PANDA_URDF = "package://drake_models/franka_description/urdf/panda_arm_hand.urdf"
@@ -57,27 +59,6 @@ def _default_plant_config() -> MultibodyPlantConfig:
     # SAP is required by PD-controlled actuators and the finger coupler constraint.
     return MultibodyPlantConfig(time_step=0.002, discrete_contact_approximation="sap",
                                 contact_model="hydroelastic_with_fallback")
-
-
-@dataclass(frozen=True)
-class Range:
-    """The values a number (or each number of a list) may take: ``lo`` .. ``hi`` in ``unit``, ``lo``
-    excluded when ``open_lo``."""
-    lo: float
-    hi: float
-    unit: str = ""
-    open_lo: bool = False
-
-    def admits(self, value: float) -> bool:
-        return (self.lo < value if self.open_lo else self.lo <= value) and value <= self.hi
-
-    def describe(self) -> str:
-        unit = f" {self.unit}" if self.unit else ""
-        return f"{'>' if self.open_lo else '>='} {_number(self.lo)} and <= {_number(self.hi)}{unit}"
-
-
-def _number(x: float) -> str:
-    return str(int(x)) if float(x).is_integer() and abs(x) < 1e15 else f"{x:g}"
 
 
 MAX_DISTANCE = 100.0
@@ -188,58 +169,17 @@ def check_generator_name(kind: str) -> str:
 
 @dataclass
 class GraspGeneratorConfig:
-    """Which grasp generator to use; filled by the grasping issues."""
-    RANGES: typing.ClassVar[dict[str, Range]] = {
-        "score_threshold": Range(0.0, 1.0), "fallback_threshold": Range(0.0, 1.0), "keep_best": Range(0, 10000),
-        "max_grasps": Range(1, 10000), "forward_passes": Range(1, 64), "region_edge": Range(0.0, 5.0, "m", True),
-        "shadow_depth": Range(0.0, 0.2, "m"), "own_shadow_depth": Range(0.0, 0.2, "m"),
-        "top_down_weight": Range(0.0, 100.0), "reorient_deg": Range(0.0, 90.0, "deg"),
-        "level_deg": Range(0.0, 90.0, "deg"), "seat_depth": Range(0.0, 0.05, "m")}
+    """Which grasp generator to use, and Contact-GraspNet's inference settings."""
+    RANGES: typing.ClassVar[dict[str, Range]] = {"max_grasps": Range(1, 10000)}
     kind: str = "contact_graspnet"  # contact_graspnet | antipodal | module:Name (your own, see README)
     checkpoint: str = ""  # empty: the shipped checkpoint
-    # Contact-GraspNet's score thresholds; null: the checkpoint's calibrated ones (grasping.calibrate), else the
-    # paper's 0.23. A target with fewer than 5 grasps above score_threshold keeps those above fallback_threshold
-    # (null: calibrated, else the paper's 0.19; lower gives the filter more candidates on a target the network
-    # is unsure of).
-    score_threshold: typing.Optional[float] = None
-    fallback_threshold: typing.Optional[float] = None
-    # Contact-GraspNet: a target with fewer than 5 grasps even above fallback_threshold keeps this many of
-    # its best contacts whatever their score (0: only those above it, as the paper).
-    keep_best: int = 20
+    # Contact-GraspNet's inference settings (grasping.contact_graspnet.inference.InferenceConfig: score
+    # thresholds, passes, local regions, the steps after the network); a setting left out is the one the
+    # checkpoint carries (its calibrated thresholds among them), or InferenceConfig's default. The pick
+    # experiment runs 8 pooled passes over the whole cloud (more contacts on a small target).
+    inference: InferenceOverrides = field(default_factory=lambda: InferenceOverrides(forward_passes=8))
+    # The antipodal baseline: at most this many grasps (Contact-GraspNet: inference.max_grasps).
     max_grasps: int = 150
-    # Contact-GraspNet on local regions around the target (the paper's robot setting) or on the whole
-    # cloud; the shipped CPU-trained network saw whole scenes only and does better on them in the pick
-    # experiment (BENCHMARKS.md, results/).
-    local_regions: bool = False
-    # Independent resamplings of the cloud run as one batch and pooled (more contacts on a small target).
-    forward_passes: int = 8
-    # [m] min and max edge of the local-region cube about the target (the paper: 0.3, 0.6).
-    region_edge: list[float] = field(default_factory=lambda: [0.3, 0.6])
-    # Widen and re-centre a Contact-GraspNet grasp whose target's observed points would stay inside a
-    # finger even fully open (grasping.refine): the network's widths run small on household objects.
-    refine_widths: bool = True
-    # Rank down selected Contact-GraspNet grasps that the observed cloud rules out (grasping.verify): the
-    # score is multiplied by 0.3 per failed check (the hand inside the cloud at the commanded opening and
-    # fully open; the contact's surface outside the friction cone).
-    cloud_check: bool = True
-    # Contact-GraspNet, with cloud_check: [m] the hand must also clear the space hidden behind the seen
-    # points of other objects up to this depth along the camera ray (0: the seen points alone) ...
-    shadow_depth: float = 0.04
-    # ... and behind those of its own target up to this depth.
-    own_shadow_depth: float = 0.01
-    # Contact-GraspNet: prefer grasps from above, score x (1 + w max(0, approach . down)) / (1 + w), as the
-    # antipodal baseline does (0: off).
-    top_down_weight: float = 2.0
-    # Contact-GraspNet: add to each grasp a copy turned about its closing axis (same finger line) by up to
-    # this many degrees towards an approach from straight above (0: off; the model card measures 60).
-    reorient_deg: float = 60.0
-    # Contact-GraspNet: with reorient_deg, a second copy of each grasp whose closing axis is first turned towards
-    # the horizontal by up to this many degrees (a grasp closing on a slant, copied to one from straight
-    # above; 0: none; the model card measures 30).
-    level_deg: float = 30.0
-    # Contact-GraspNet: [m] slide a grasp along its approach (up to 2 cm, the hand clear of the cloud) until
-    # its pads reach this far past the nearest seen point of the target between the fingers (0: off).
-    seat_depth: float = 0.015
     # Contact-GraspNet: re-score the grasps with the learned re-scorer (grasping.rescore), a small network
     # that reads the observed cloud around each hand; rescorer: its checkpoint (empty: the shipped one).
     # Off by default: it ranks better on held-out procedural scenes and worse in the pick experiment
@@ -673,9 +613,16 @@ def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
     for key, path, fmt in (("checkpoint", gen.checkpoint, None), ("rescorer", gen.rescorer if gen.rescore else "", "rescorer")):
         if path:
             _check_checkpoint(source, f"grasp_generator.{key}", Path(path).expanduser(), fmt)
-    edge = scenario.grasp_generator.region_edge
-    if len(edge) != 2 or not 0 < edge[0] <= edge[1]:
-        _fail(source, "grasp_generator.region_edge", f"expected [min, max] with 0 < min <= max [m], got {edge}")
+    if gen.kind == "contact_graspnet":  # the settings as they will run: the checkpoint's, overridden
+        from grasping.contact_graspnet.checkpoint import DEFAULT_CHECKPOINT, read_checkpoint
+        from grasping.contact_graspnet.inference import InferenceConfig, checkpoint_inference
+
+        path = Path(gen.checkpoint).expanduser() if gen.checkpoint else DEFAULT_CHECKPOINT
+        carried = checkpoint_inference(read_checkpoint(path)["metadata"], where=f"{path}: inference.")
+        try:
+            InferenceConfig.from_dict(gen.inference.given(), base=carried, where="grasp_generator.inference.")
+        except ValueError as exc:
+            raise ScenarioError(f"{source}: {exc}") from None
 
 
 def in_bin(scenario: Scenario, p_WO: np.ndarray) -> bool:

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-import functools
 import importlib
 import time
 from collections.abc import Sequence
@@ -113,23 +112,9 @@ def make_grasp_generator(config: GraspGeneratorConfig, kind: str | None = None):
         from grasping.contact_graspnet.inference import ContactGraspNetGenerator
         from grasping.rescore import GraspRescorer
         rescorer = GraspRescorer.from_checkpoint(config.rescorer or None) if config.rescore else None
-        thresholds = {k: getattr(config, k) for k in ("score_threshold", "fallback_threshold")
-                      if getattr(config, k) is not None}  # None: the checkpoint's calibrated, else the paper's
-        network = ContactGraspNetGenerator.from_checkpoint(config.checkpoint or None, **thresholds,
-                                                           keep_best=config.keep_best,
-                                                           max_grasps=config.max_grasps,
-                                                           forward_passes=config.forward_passes,
-                                                           region_edge=tuple(config.region_edge),
-                                                           refine_widths=config.refine_widths,
-                                                           cloud_check=config.cloud_check,
-                                                           shadow_depth=config.shadow_depth,
-                                                           own_shadow_depth=config.own_shadow_depth,
-                                                           top_down_weight=config.top_down_weight,
-                                                           reorient=np.radians(config.reorient_deg),
-                                                           seat_depth=config.seat_depth,
-                                                           level=np.radians(config.level_deg),
-                                                           rescorer=rescorer)
-        return functools.partial(network.predict, local_regions=config.local_regions)
+        network = ContactGraspNetGenerator.from_checkpoint(config.checkpoint or None, rescorer=rescorer,
+                                                           **config.inference.given())
+        return network.predict
     module_name, name = kind.split(":")
     try:
         factory = getattr(importlib.import_module(module_name), name)

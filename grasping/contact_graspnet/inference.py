@@ -16,11 +16,11 @@ it up to ``shadow_depth`` / ``own_shadow_depth``, at the commanded opening nor f
 observed surface outside the friction cone): each failed check multiplies the
 score by ``CHECK_PENALTY``, so they stay available after the grasps that pass. Given the direction ``up_C``
 (against gravity, in C), a third step prefers grasps from above as the antipodal baseline does: each score
-is multiplied by (1 + w max(0, <approach, -up>)) / (1 + w), w = ``top_down_weight``. With ``reorient`` > 0
+is multiplied by (1 + w max(0, <approach, -up>)) / (1 + w), w = ``top_down_weight``. With ``reorient_deg`` > 0
 (default 60 deg) and ``up_C``, each selected grasp also gets a copy turned about its closing axis through
 its pad centre towards an approach from above (:func:`tilted_towards`), before the checks: the same
 finger line, reached from above, where the network's approach along the camera's view direction is out
-of the arm's reach (with ``level`` > 0, a second copy is first levelled: :func:`levelled`).
+of the arm's reach (with ``level_deg`` > 0, a second copy is first levelled: :func:`levelled`).
 With ``seat_depth`` > 0 (default 15 mm), a grasp whose pads would sit on the edge of its object (the rim
 of a can seen from above) slides along its approach until they reach that far past it, where the hand
 stays clear of the cloud (:func:`grasping.refine.seat_grasps`), before the checks. Last, a ``rescorer``
@@ -42,6 +42,7 @@ from grasping.cloud import checked_cloud, checked_seed, has_distinct, unit_vecto
 from grasping.contact_graspnet import ops
 from grasping.contact_graspnet import representation as rep
 from grasping.contact_graspnet.model import ContactGraspNet
+from grasping.contact_graspnet.settings import InferenceConfig, checkpoint_inference
 from grasping.refine import refine_widths, seat_grasps
 from grasping.types import GraspSet
 from grasping.verify import check_grasps
@@ -53,12 +54,9 @@ CHECK_PENALTY = 0.3
 """Factor on the score of a selected grasp per cloud check it fails (clear of the cloud, friction cone)."""
 
 
-CALIBRATED = ("score_threshold", "fallback_threshold")
-"""Settings a checkpoint may carry in its metadata under ``inference`` (:mod:`grasping.calibrate`)."""
-
-
 class ContactGraspNetGenerator:
-    """Grasp generator around a trained :class:`ContactGraspNet` (see the module docstring).
+    """Grasp generator around a trained :class:`ContactGraspNet` (see the module docstring), run with the
+    settings of its ``config`` (:class:`InferenceConfig`), which are:
 
     ``precision`` of the network's grouped MLP blocks: "float32", "bfloat16", or "auto" = bfloat16 on CPUs
     with AMX (about twice as fast there; scores move by < 0.01 and confident grasp directions by < 0.1
@@ -113,93 +111,47 @@ class ContactGraspNetGenerator:
     ``seat_depth`` and ``keep_best`` were chosen on replays of the pick experiment's first attempts (15 mm
     and 20: 41 picks of 51 against 35 without; 25 mm: 40); see the model card.
 
-    ``level``: with ``reorient``, a second copy of each grasp whose closing axis is first turned towards the
-    horizontal, by at most this angle (rad; :func:`levelled`), then turned as the first copy, so that a
+    ``level_deg``: with ``reorient_deg``, a second copy of each grasp whose closing axis is first turned towards
+    the horizontal, by at most this angle (degrees; :func:`levelled`), then turned as the first copy, so that a
     grasp whose fingers close on a slant (a tool lying flat) can also come from straight above; 0 makes
     no second copy. 30 deg by default: on the held-out test scenes top-1 physics +2.2 points, top-10 +3.2;
     in two full runs of the experiment 2 fewer attempts each, the picks -1 and equal (model card).
 
-    ``reorient``: the largest turn (rad, <= pi/2) of the copies made towards an approach from above
+    ``reorient_deg``: the largest turn (degrees, <= 90) of the copies made towards an approach from above
     (module docstring), applied when ``predict`` is given ``up_C``; 0 makes none. At 60 deg (the default)
     the held-out top-10 analytic success rose from 53.2 % to 56.9 % and coverage from 41.6 % to 44.9 %,
     and the experiment's success rate from 64.7 % to 72.5 %; see the model card.
     """
 
-    def __init__(self, model: ContactGraspNet, device: str | torch.device = "cpu", score_threshold: float = 0.23,
-                 fallback_threshold: float = 0.19, max_grasps: int = 150, min_grasps: int = 5,
-                 min_points: int = 50, precision: str = "auto", forward_passes: int = 1,
-                 region_edge: tuple[float, float] = (0.3, 0.6), refine_widths: bool = True,
-                 cloud_check: bool = True, top_down_weight: float = 2.0,
-                 reorient: float = float(np.radians(60.0)), keep_best: int = 20, seat_depth: float = 0.015,
-                 level: float = float(np.radians(30.0)), shadow_depth: float = 0.04, own_shadow_depth: float = 0.01,
-                 rescorer=None, local_regions: bool = False, voxel: float = 0.003,
-                 width_quantile: float | None = None):
-        if not 0.0 <= fallback_threshold <= score_threshold <= 1.0:
-            raise ValueError("need 0 <= fallback_threshold <= score_threshold <= 1, got "
-                             f"{fallback_threshold} and {score_threshold}")
-        if max_grasps < 1 or min_grasps < 0 or min_points < 1 or keep_best < 0:
-            raise ValueError("max_grasps and min_points must be >= 1, min_grasps and keep_best >= 0, got "
-                             f"{max_grasps}, {min_points}, {min_grasps}, {keep_best}")
-        if not 0 < region_edge[0] <= region_edge[1]:
-            raise ValueError(f"region_edge must be (min, max) with 0 < min <= max [m], got {region_edge}")
-        if forward_passes < 1:
-            raise ValueError(f"forward_passes must be >= 1, got {forward_passes}")
-        if not top_down_weight >= 0:
-            raise ValueError(f"top_down_weight must be >= 0, got {top_down_weight}")
-        if not 0 <= seat_depth <= 0.05:
-            raise ValueError(f"seat_depth must be in [0, 0.05] m, got {seat_depth}")
-        if not 0 <= level <= np.pi / 2:
-            raise ValueError(f"level must be in [0, pi/2] rad, got {level}")
-        if not 0 <= reorient <= np.pi / 2:
-            raise ValueError(f"reorient must be in [0, pi/2] rad, got {reorient}")
-        if not (0 <= shadow_depth <= 0.2 and 0 <= own_shadow_depth <= 0.2):
-            raise ValueError(f"shadow_depth and own_shadow_depth must be in [0, 0.2] m, got {shadow_depth} and "
-                             f"{own_shadow_depth}")
-        if width_quantile is not None and not 0 < width_quantile < 1:
-            raise ValueError(f"width_quantile must be None or in (0, 1), got {width_quantile}")
-        if not 0 <= voxel <= 0.02:
-            raise ValueError(f"voxel must be in [0, 0.02] m, got {voxel}")
-        if precision not in ("auto", "float32", "bfloat16"):
-            raise ValueError(f"precision must be 'auto', 'float32' or 'bfloat16', got {precision!r}")
-        self.device = torch.device(device)
-        self.model = model.to(self.device).eval()
-        if precision == "auto":
-            precision = "bfloat16" if self.device.type == "cpu" and _has_amx() else "float32"
-        self.block_dtype = getattr(torch, precision)
-        self.score_threshold = score_threshold
-        self.fallback_threshold = fallback_threshold
-        self.max_grasps = max_grasps
-        self.min_grasps = min_grasps
-        self.min_points = min_points
-        self.forward_passes = forward_passes
-        self.region_edge = (float(region_edge[0]), float(region_edge[1]))
-        self.refine_widths = bool(refine_widths)
-        self.cloud_check = bool(cloud_check)
-        self.top_down_weight = float(top_down_weight)
-        self.reorient = float(reorient)
-        self.keep_best = int(keep_best)
-        self.seat_depth = float(seat_depth)
-        self.level = float(level)
-        self.shadow_depth = float(shadow_depth)
-        self.own_shadow_depth = float(own_shadow_depth)
+    def __init__(self, model: ContactGraspNet, device: str | torch.device = "cpu",
+                 config: InferenceConfig | None = None, rescorer=None, **settings):
+        """``config`` (default: InferenceConfig()) with any of its fields replaced by ``settings``."""
+        self.config = InferenceConfig.from_dict(settings, base=config)
         if rescorer is not None and not callable(getattr(rescorer, "rescore", None)):
             raise ValueError(f"rescorer must be a grasping.rescore.GraspRescorer or None, got {type(rescorer).__name__}")
         self.rescorer = rescorer
-        self.local_regions = bool(local_regions)
-        self.voxel = float(voxel)
-        self.width_quantile = None if width_quantile is None else float(width_quantile)
+        self.device = torch.device(device)
+        self.model = model.to(self.device).eval()
+        precision = self.config.precision
+        if precision == "auto":
+            precision = "bfloat16" if self.device.type == "cpu" and _has_amx() else "float32"
+        self.block_dtype = getattr(torch, precision)
 
     @classmethod
     def from_checkpoint(cls, path: str | Path | None = None, device: str | torch.device = "cpu",
-                        **kwargs) -> ContactGraspNetGenerator:
-        """A generator around ``ContactGraspNet.from_checkpoint(path)`` (None: the shipped default). The score
-        thresholds that :mod:`grasping.calibrate` stored in the checkpoint replace the paper's defaults, unless
-        either threshold is given here."""
+                        config: InferenceConfig | None = None, rescorer=None,
+                        **settings) -> ContactGraspNetGenerator:
+        """A generator around ``ContactGraspNet.from_checkpoint(path)`` (None: the shipped default) with the
+        settings the checkpoint carries (:func:`checkpoint_inference`; ``config`` instead, when given), any of
+        their fields replaced by ``settings``."""
         model = ContactGraspNet.from_checkpoint(path, map_location=device)
-        calibrated = getattr(model, "metadata", {}).get("inference", {})
-        if not any(k in kwargs for k in CALIBRATED):
-            kwargs = {**{k: calibrated[k] for k in CALIBRATED if k in calibrated}, **kwargs}
-        return cls(model, device, **kwargs)
+        base = config if config is not None else checkpoint_inference(getattr(model, "metadata", {}),
+                                                                       where=f"{path or 'shipped'}: inference.")
+        return cls(model, device, config=base, rescorer=rescorer, **settings)
+
+    def network_alone(self) -> ContactGraspNetGenerator:
+        """The same network and settings without the steps after its selection (InferenceConfig.network_alone)."""
+        return ContactGraspNetGenerator(self.model, self.device, config=self.config.network_alone())
 
     def predict(self, points_C: np.ndarray, segments: np.ndarray | None = None, local_regions: bool | None = None,
                 seed: int = 0, frame: str = "C", up_C: np.ndarray | None = None) -> GraspSet:
@@ -216,7 +168,7 @@ class ContactGraspNetGenerator:
         up = None if up_C is None else unit_vector(up_C, "up_C")
         seed = checked_seed(seed)
         points, segs = checked_cloud(points_C, segments)
-        local = self.local_regions if local_regions is None else bool(local_regions)
+        local = self.config.local_regions if local_regions is None else bool(local_regions)
         if local_regions and segs is None:
             raise ValueError("local_regions=True needs per-point segments")
         local = local and segs is not None and bool((segs >= 0).any())
@@ -224,12 +176,12 @@ class ContactGraspNetGenerator:
             # One cheap pass over the cloud: the targets' cubes for the network, grown by CHECK_REACH for the
             # checks; whatever lies beyond them never reaches a later step.
             targets = [int(s) for s in np.unique(segs[segs >= 0])]
-            cubes = [region_cube(points[segs == s], self.region_edge) for s in targets]
+            cubes = [region_cube(points[segs == s], self.config.region_edge) for s in targets]
             near = np.zeros(len(points), bool)
             for centre, half in cubes:
                 near |= np.all(np.abs(points - centre) <= half + CHECK_REACH, axis=1)
             points, segs = points[near], segs[near]
-        if not has_distinct(points, self.min_points):
+        if not has_distinct(points, self.config.min_points):
             return GraspSet.empty(frame)
         if segs is None or not local:
             grasps, idx, _ = self.run_network(points, seed)
@@ -237,36 +189,37 @@ class ContactGraspNetGenerator:
             raw = [self.candidates(grasps, on, segs is not None, frame)]
         else:
             regions = [np.flatnonzero(np.all(np.abs(points - centre) <= half, axis=1)) for centre, half in cubes]
-            keep = [k for k, r in enumerate(regions) if len(r) >= self.min_points]
+            keep = [k for k, r in enumerate(regions) if len(r) >= self.config.min_points]
             if not keep:
                 return GraspSet.empty(frame)
             grasps, idx, region = self.run_network(points, seed, [regions[k] for k in keep])
             own = np.array([targets[k] for k in keep])[region]
             raw = [self.candidates(grasps, np.where(segs[idx] == own, own, -1), True, frame)]
         seen, seen_segs = points, segs  # the re-scorer reads every point, as it was trained
-        if self.voxel > 0:  # the network sampled the points as seen; the steps after it read a voxel grid
-            points, segs, _ = voxel_downsample(points, self.voxel, segs)
+        if self.config.voxel > 0:  # the network sampled the points as seen; the steps after it read a voxel grid
+            points, segs, _ = voxel_downsample(points, self.config.voxel, segs)
         raw = [r for r in raw if len(r)]
         if not raw:
             return GraspSet.empty(frame)
         cand = GraspSet.concatenate(raw)
         grasps = GraspSet.concatenate([self.select(cand, s) for s in np.unique(cand.segment_ids)])
-        if self.refine_widths:
+        if self.config.refine_widths:
             grasps = refine_widths(grasps, points, segs)
-        if up is not None and self.reorient > 0 and len(grasps):
-            extra = [tilted_towards(levelled(grasps, up, self.level), -up, self.reorient)] if self.level > 0 else []
-            grasps = GraspSet.concatenate([grasps, tilted_towards(grasps, -up, self.reorient), *extra])
-        tree = cKDTree(points) if (self.seat_depth > 0 or self.cloud_check) and len(grasps) else None
-        if self.seat_depth > 0:
-            grasps = seat_grasps(grasps, points, segs, seat=self.seat_depth, tree=tree)
-        if self.cloud_check and len(grasps):
-            checks = check_grasps(grasps, points, segments=segs, shadow_depth=self.shadow_depth,
-                                  own_shadow_depth=self.own_shadow_depth, tree=tree)
+        reorient, level = np.radians(self.config.reorient_deg), np.radians(self.config.level_deg)
+        if up is not None and reorient > 0 and len(grasps):
+            extra = [tilted_towards(levelled(grasps, up, level), -up, reorient)] if level > 0 else []
+            grasps = GraspSet.concatenate([grasps, tilted_towards(grasps, -up, reorient), *extra])
+        tree = cKDTree(points) if (self.config.seat_depth > 0 or self.config.cloud_check) and len(grasps) else None
+        if self.config.seat_depth > 0:
+            grasps = seat_grasps(grasps, points, segs, seat=self.config.seat_depth, tree=tree)
+        if self.config.cloud_check and len(grasps):
+            checks = check_grasps(grasps, points, segments=segs, shadow_depth=self.config.shadow_depth,
+                                  own_shadow_depth=self.config.own_shadow_depth, tree=tree)
             failed = (~checks.clear).astype(int) + (~checks.friction).astype(int)
             grasps = dataclasses.replace(grasps, scores=grasps.scores * CHECK_PENALTY ** failed)
-        if up is not None and self.top_down_weight > 0 and len(grasps):
+        if up is not None and self.config.top_down_weight > 0 and len(grasps):
             down = np.clip(-(grasps.X[:, :3, 2] @ up), 0.0, None)
-            w = self.top_down_weight
+            w = self.config.top_down_weight
             grasps = dataclasses.replace(grasps, scores=grasps.scores * (1 + w * down) / (1 + w))
         if self.rescorer is not None:
             grasps = self.rescorer.rescore(grasps, seen, seen_segs, up)
@@ -281,7 +234,7 @@ class ContactGraspNetGenerator:
         rng = np.random.default_rng(seed)
         n = self.model.config.n_points
         regions = [np.arange(len(points))] if regions is None else regions
-        passes = -(-self.forward_passes // len(regions))
+        passes = -(-self.config.forward_passes // len(regions))
         chosen, region = [], []
         for k, members in enumerate(regions):
             for _ in range(passes):
@@ -298,7 +251,7 @@ class ContactGraspNetGenerator:
         self.model.eval()
         with torch.inference_mode():
             out = self.model(x, block_dtype=self.block_dtype)
-            X, widths = rep.predicted_grasps(out.points, out.z1, out.z2, out.width_logits, self.width_quantile)
+            X, widths = rep.predicted_grasps(out.points, out.z1, out.z2, out.width_logits, self.config.width_quantile)
             scores = torch.sigmoid(out.score_logits)
         X = X.double().cpu().numpy()
         X[..., :3, 3] += mean
@@ -313,7 +266,7 @@ class ContactGraspNetGenerator:
         """Raw predictions that selection may keep, labelled with ``on_segment`` (the segment of each contact),
         in ``frame``: score above the fallback threshold (any, with ``keep_best``) and, if ``segmented``,
         contact on a segment (>= 0)."""
-        keep = grasps.scores > self.fallback_threshold if self.keep_best == 0 else np.ones(len(grasps), bool)
+        keep = grasps.scores > self.config.fallback_threshold if self.config.keep_best == 0 else np.ones(len(grasps), bool)
         if segmented:
             keep &= on_segment >= 0
         chosen = grasps.select(keep)
@@ -324,17 +277,17 @@ class ContactGraspNetGenerator:
         threshold (the fallback one if fewer than min_grasps; else the keep_best best),
         farthest-point-sampled to max_grasps starting from the best."""
         member = grasps.segment_ids == segment
-        keep = member & (grasps.scores > self.score_threshold)
-        if keep.sum() < self.min_grasps:
-            keep = member & (grasps.scores > self.fallback_threshold)
+        keep = member & (grasps.scores > self.config.score_threshold)
+        if keep.sum() < self.config.min_grasps:
+            keep = member & (grasps.scores > self.config.fallback_threshold)
         idx = np.flatnonzero(keep)
         n = len(idx)
-        if n < self.min_grasps and self.keep_best > 0:
-            idx, n = np.flatnonzero(member), max(self.keep_best, n)
+        if n < self.config.min_grasps and self.config.keep_best > 0:
+            idx, n = np.flatnonzero(member), max(self.config.keep_best, n)
         idx = idx[np.argsort(-grasps.scores[idx], kind="stable")][:n]
-        if len(idx) > self.max_grasps:
+        if len(idx) > self.config.max_grasps:
             contacts = torch.from_numpy(grasps.contacts[idx])[None]
-            idx = idx[ops.fps_torch(contacts, self.max_grasps)[0].numpy()]
+            idx = idx[ops.fps_torch(contacts, self.config.max_grasps)[0].numpy()]
         return grasps.select(idx)
 
 

@@ -6,6 +6,7 @@ from grasping import calibrate as C
 from grasping.contact_graspnet.checkpoint import read_checkpoint, save_checkpoint
 from grasping.contact_graspnet.inference import ContactGraspNetGenerator
 from grasping.contact_graspnet.model import ContactGraspNet
+from grasping.contact_graspnet.settings import InferenceConfig
 from grasping.data.tiny import make_tiny_dataset
 
 
@@ -29,10 +30,14 @@ def test_calibrate_writes_thresholds_the_generator_uses(tmp_path, small_config, 
     scores = C.output_scores(ContactGraspNet.from_checkpoint(path), data, views=2)
     assert (scores >= found["score_threshold"]).mean() == pytest.approx(C.KEEP[0], abs=0.01)
     meta = read_checkpoint(path)["metadata"]  # re-signed: the digest still verifies
-    assert meta["step"] == 7 and meta["inference"]["calibration"]["views"] == 2
+    assert meta["step"] == 7 and meta["calibration"]["views"] == 2
+    assert meta["inference"] == {**InferenceConfig().to_dict(), **found}  # every setting, these two calibrated
     gen = ContactGraspNetGenerator.from_checkpoint(path)
-    assert (gen.score_threshold, gen.fallback_threshold) == (found["score_threshold"], found["fallback_threshold"])
-    mine = ContactGraspNetGenerator.from_checkpoint(path, score_threshold=0.3)  # one given: the paper's other one
-    assert (mine.score_threshold, mine.fallback_threshold) == (0.3, 0.19)
+    assert (gen.config.score_threshold, gen.config.fallback_threshold) == (found["score_threshold"],
+                                                                           found["fallback_threshold"])
+    mine = ContactGraspNetGenerator.from_checkpoint(path, score_threshold=0.95)  # one replaced, the other kept
+    assert (mine.config.score_threshold, mine.config.fallback_threshold) == (0.95, found["fallback_threshold"])
+    with pytest.raises(ValueError, match=r"fallback_threshold: expected <= score_threshold \(0.01\)"):
+        ContactGraspNetGenerator.from_checkpoint(path, score_threshold=0.01)
     plain = save_checkpoint(net, tmp_path / "plain.pt")
-    assert ContactGraspNetGenerator.from_checkpoint(plain).score_threshold == 0.23  # the paper's
+    assert ContactGraspNetGenerator.from_checkpoint(plain).config == InferenceConfig()  # explicit defaults

@@ -79,7 +79,7 @@ def test_forward_passes_pool_independent_resamplings(net, scene_cloud):
     with pytest.raises(ValueError, match="forward_passes"):
         _gen(net, forward_passes=0)
     with pytest.raises(ValueError, match="region_edge"):
-        _gen(net, region_edge=(0.6, 0.3))
+        _gen(net, region_edge=[0.6, 0.3])
 
 
 def test_translating_the_cloud_translates_the_grasps(net, scene_cloud):
@@ -204,8 +204,8 @@ def test_cloud_check_ranks_down_the_grasps_the_cloud_rules_out(scene_cloud):
     checked = ContactGraspNetGenerator(net, seat_depth=0.0, voxel=0.0).predict(  # the check on every point
         scene_cloud.points_C, segments=segs, seed=2)
     gen = ContactGraspNetGenerator(net, seat_depth=0.0)
-    r = check_grasps(raw, scene_cloud.points_C, segments=segs, shadow_depth=gen.shadow_depth,
-                     own_shadow_depth=gen.own_shadow_depth)
+    r = check_grasps(raw, scene_cloud.points_C, segments=segs, shadow_depth=gen.config.shadow_depth,
+                     own_shadow_depth=gen.config.own_shadow_depth)
     assert 0 < r.passed.sum() < len(raw) and (~r.clear).any() and (~r.friction).any()
     seen_only = check_grasps(raw, scene_cloud.points_C)      # the hidden space rules out more grasps
     assert (seen_only.clear & ~r.clear).any() and not (r.clear & ~seen_only.clear).any()
@@ -223,7 +223,7 @@ def test_top_down_preference_given_the_upward_direction(scene_cloud):
     plain = ContactGraspNetGenerator(net, top_down_weight=0.0).predict(scene_cloud.points_C, segs, seed=2)
     up_C = scene_cloud.X_WC[:3, :3].T @ [0.0, 0.0, 1.0]
     for w in (2.0, 5.0):
-        gen = ContactGraspNetGenerator(net, top_down_weight=w, reorient=0.0)
+        gen = ContactGraspNetGenerator(net, top_down_weight=w, reorient_deg=0.0)
         np.testing.assert_allclose(gen.predict(scene_cloud.points_C, segs, seed=2).scores, plain.scores)  # no up
         ranked = gen.predict(scene_cloud.points_C, segs, seed=2, up_C=3.0 * up_C)  # any length
         down = np.clip(-(plain.X[:, :3, 2] @ up_C), 0.0, None)
@@ -234,13 +234,13 @@ def test_top_down_preference_given_the_upward_direction(scene_cloud):
         np.testing.assert_allclose(ranked.scores, expected[order])
         np.testing.assert_allclose(ranked.X, plain.X[order])
     # grasps from above move up the ranking
-    top = ContactGraspNetGenerator(net, reorient=0.0).predict(scene_cloud.points_C, segs, seed=2, up_C=up_C)
+    top = ContactGraspNetGenerator(net, reorient_deg=0.0).predict(scene_cloud.points_C, segs, seed=2, up_C=up_C)
     assert -(top.X[:10, :3, 2] @ up_C).mean() > -(plain.X[:10, :3, 2] @ up_C).mean()
     gen = ContactGraspNetGenerator(net)
     for bad in ([0.0, 0.0, 0.0], [0.0, 1.0], [np.nan, 0.0, 1.0]):
         with pytest.raises(ValueError, match="up_C must be a finite non-zero 3-vector"):
             gen.predict(scene_cloud.points_C, segs, up_C=bad)
-    with pytest.raises(ValueError, match="top_down_weight must be >= 0, got -1"):
+    with pytest.raises(ValueError, match="top_down_weight: expected >= 0 and <= 100, got -1.0"):
         ContactGraspNetGenerator(net, top_down_weight=-1.0)
 
 
@@ -268,29 +268,29 @@ def test_reorient_adds_turned_copies(scene_cloud):
     segs = scene_cloud.segments.copy()
     segs[segs == 0] = -1
     up_C = scene_cloud.X_WC[:3, :3].T @ [0.0, 0.0, 1.0]
-    plain = ContactGraspNetGenerator(net, cloud_check=False, top_down_weight=0.0, reorient=0.0,
+    plain = ContactGraspNetGenerator(net, cloud_check=False, top_down_weight=0.0, reorient_deg=0.0,
                                      seat_depth=0.0).predict(scene_cloud.points_C, segs, seed=2, up_C=up_C)
-    more = ContactGraspNetGenerator(net, cloud_check=False, top_down_weight=0.0, reorient=np.radians(45),
-                                    seat_depth=0.0, level=0.0).predict(scene_cloud.points_C, segs, seed=2, up_C=up_C)
+    more = ContactGraspNetGenerator(net, cloud_check=False, top_down_weight=0.0, reorient_deg=45.0,
+                                    seat_depth=0.0, level_deg=0.0).predict(scene_cloud.points_C, segs, seed=2, up_C=up_C)
     assert len(more) == 2 * len(plain)
     expected = GraspSet.concatenate([plain, tilted_towards(plain, -up_C, np.radians(45))])
     key = lambda s: sorted(map(tuple, np.round(s.X.reshape(len(s), -1), 9)))  # noqa: E731
     assert key(more) == key(expected)
-    assert len(ContactGraspNetGenerator(net, reorient=1.0).predict(scene_cloud.points_C, segs, seed=2)) == \
+    assert len(ContactGraspNetGenerator(net, reorient_deg=57.0).predict(scene_cloud.points_C, segs, seed=2)) == \
         len(ContactGraspNetGenerator(net).predict(scene_cloud.points_C, segs, seed=2))   # no up_C: no copies
-    assert ContactGraspNetGenerator(net).reorient == pytest.approx(np.radians(60))      # the defaults
-    assert ContactGraspNetGenerator(net).level == pytest.approx(np.radians(30))
-    level = ContactGraspNetGenerator(net, cloud_check=False, top_down_weight=0.0, reorient=np.radians(45),
-                                     seat_depth=0.0, level=np.radians(30)).predict(scene_cloud.points_C, segs,
+    assert ContactGraspNetGenerator(net).config.reorient_deg == 60.0      # the defaults
+    assert ContactGraspNetGenerator(net).config.level_deg == 30.0
+    level = ContactGraspNetGenerator(net, cloud_check=False, top_down_weight=0.0, reorient_deg=45.0,
+                                     seat_depth=0.0, level_deg=30.0).predict(scene_cloud.points_C, segs,
                                                                                    seed=2, up_C=up_C)
     assert len(level) == 3 * len(plain)
     expected = GraspSet.concatenate([expected, tilted_towards(levelled(plain, up_C, np.radians(30)), -up_C,
                                                               np.radians(45))])
     assert key(level) == key(expected)
-    with pytest.raises(ValueError, match=r"level must be in \[0, pi/2\] rad, got -1.0"):
-        ContactGraspNetGenerator(net, level=-1.0)
-    with pytest.raises(ValueError, match=r"reorient must be in \[0, pi/2\] rad, got 2.0"):
-        ContactGraspNetGenerator(net, reorient=2.0)
+    with pytest.raises(ValueError, match=r"level_deg: expected >= 0 and <= 90 deg, got -1.0"):
+        ContactGraspNetGenerator(net, level_deg=-1.0)
+    with pytest.raises(ValueError, match=r"reorient_deg: expected >= 0 and <= 90 deg, got 120.0"):
+        ContactGraspNetGenerator(net, reorient_deg=120.0)
 
 
 def test_keep_best_gives_an_unsure_segment_its_best_contacts(net, scene_cloud):
@@ -316,7 +316,7 @@ def test_keep_best_gives_an_unsure_segment_its_best_contacts(net, scene_cloud):
     for s in range(1, 6):
         np.testing.assert_allclose(np.sort(kept.scores[kept.segment_ids == s])[::-1],
                                    np.sort(every.scores[every.segment_ids == s])[::-1][:7])
-    with pytest.raises(ValueError, match="keep_best >= 0, got 150, 50, 5, -1"):
+    with pytest.raises(ValueError, match="keep_best: expected >= 0 and <= 10000, got -1"):
         _gen(net, keep_best=-1)
 
 
@@ -334,7 +334,7 @@ def test_seat_depth_slides_grasps_along_their_approach_only(scene_cloud):
     slide = np.einsum("ni,ni->n", seated.X[:, :3, 3] - plain.X[:, :3, 3], plain.X[:, :3, 2])
     np.testing.assert_allclose(seated.X[:, :3, 3], plain.X[:, :3, 3] + slide[:, None] * plain.X[:, :3, 2], atol=1e-12)
     assert slide.min() >= 0 and slide.max() <= 0.02 + 1e-12 and (slide > 0).sum() > len(plain) // 10
-    with pytest.raises(ValueError, match=r"seat_depth must be in \[0, 0.05\] m, got 0.1"):
+    with pytest.raises(ValueError, match=r"seat_depth: expected >= 0 and <= 0.05 m, got 0.1"):
         ContactGraspNetGenerator(net, seat_depth=0.1)
 
 

@@ -203,20 +203,3 @@ def test_best_of_proposals_is_the_rate_a_perfect_ranking_reaches():
     assert s["top1_physics"] == 0.25
     assert s["best_of_proposals"]["all"] == {"analytic": 0.75, "physics": 0.5}
     assert s["best_of_proposals"]["graspable"] == {"analytic": pytest.approx(2 / 3), "physics": pytest.approx(2 / 3)}
-
-
-def test_command_line_defaults_match_the_generator():
-    import inspect
-
-    from grasping.contact_graspnet.inference import ContactGraspNetGenerator
-    from grasping.evaluate import arguments
-
-    own = {k: p.default for k, p in inspect.signature(ContactGraspNetGenerator).parameters.items()}
-    a = arguments().parse_args([])
-    assert (a.top_down_weight, a.keep_best, a.seat_depth) == (own["top_down_weight"], own["keep_best"],
-                                                              own["seat_depth"])
-    assert np.radians(a.reorient_deg) == pytest.approx(own["reorient"])
-    assert np.radians(a.level_deg) == pytest.approx(own["level"])
-    assert (a.shadow_depth, a.own_shadow_depth) == (own["shadow_depth"], own["own_shadow_depth"])
-    assert not a.no_refine_widths and not a.no_cloud_check
-    assert own["rescorer"] is None and not a.rescore

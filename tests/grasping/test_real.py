@@ -90,7 +90,8 @@ def test_evaluate_real_writes_rows_paired_with_the_baseline(lemon_cache, tmp_pat
     gens = ER.make_generators(rows=("antipodal", "network_alone"))
     assert list(gens) == ["network_alone", "antipodal"]
     alone = gens["network_alone"]
-    assert alone.forward_passes == 1 and not alone.refine_widths and not alone.cloud_check and not alone.local_regions
+    c = alone.config
+    assert c.forward_passes == 1 and not c.refine_widths and not c.cloud_check and not c.local_regions and c.keep_best == 0
     res = ER.run("tune", None, tmp_path / "out", views=2, kinds=("single",), data_root=tmp_path / "data",
                  cache=lemon_cache, generators=gens, physics=False)
     rows = res["datasets"]["single"]["rows"]
@@ -112,8 +113,8 @@ def test_evaluate_real_generators_take_the_network_settings():
     from grasping import evaluate_real as ER
 
     gens = ER.make_generators(rows=("network_alone", "pipeline"), local_regions=True, width_quantile=0.9)
-    assert all(g.local_regions and g.width_quantile == 0.9 for g in gens.values())
-    assert gens["pipeline"].forward_passes == 8 and gens["pipeline"].cloud_check
+    assert all(g.config.local_regions and g.config.width_quantile == 0.9 for g in gens.values())
+    assert gens["pipeline"].config.forward_passes == 8 and gens["pipeline"].config.cloud_check
     with pytest.raises(ValueError, match=r"rows: unknown row names \['oracle'\]"):
         ER.make_generators(rows=("oracle",))
 

@@ -109,7 +109,7 @@ def test_the_generator_applies_the_rescorer_last(small_config, scene_cloud):
         rescorer.point[-1].weight.zero_()  # a crop happens to draw (the draws follow the grasps' order)
         rescorer.point[-1].bias.zero_()
     segs = scene_cloud.segments
-    kwargs = {"cloud_check": False, "seat_depth": 0.0, "reorient": 0.0}
+    kwargs = {"cloud_check": False, "seat_depth": 0.0, "reorient_deg": 0.0}
     plain = ContactGraspNetGenerator(net, **kwargs).predict(scene_cloud.points_C, segs, seed=3)
     new = ContactGraspNetGenerator(net, rescorer=rescorer, **kwargs).predict(scene_cloud.points_C, segs, seed=3)
     assert len(plain) == len(new) > 0 and np.all(np.diff(new.scores) <= 0)

@@ -10,6 +10,7 @@ import torch
 
 from grasping import train as T
 from grasping.contact_graspnet.model import ContactGraspNet
+from grasping.contact_graspnet.settings import InferenceConfig
 from grasping.data.tiny import make_tiny_dataset
 
 
@@ -43,6 +44,7 @@ def test_loss_decreases_and_checkpoint_loads(dataset, tmp_path):
     assert net.config == T.model_config("tiny")
     meta = torch.load(out / "checkpoint_last.pt", weights_only=True)["metadata"]
     assert meta["step"] == 40 and meta["train_config"]["name"] == "tiny"
+    assert meta["inference"] == InferenceConfig().to_dict()  # the settings it runs with (defaults till calibrated)
     rows = [json.loads(line) for line in open(out / "log.jsonl")]
     assert {"score", "add_s", "width", "total", "lr", "it_per_s"} <= set(rows[-1])
 

@@ -115,15 +115,15 @@ def test_wrong_mesh_suffix(tmp_path):
     ("cameras: [{config: {depth: false}}]\n", "cameras[0].config.depth: an RGB-D camera needs depth: true"),
     ("cameras: [{config: {depth: true, z_near: 2.0, z_far: 1.0}}]\n", "cameras[0].config.z_near/z_far"),
     ("grasp_generator: {kind: magic}\n", "grasp_generator.kind: expected contact_graspnet, antipodal or an import path"),
-    ("grasp_generator: {forward_passes: 0}\n", "grasp_generator.forward_passes: expected >= 1 and <= 64, got 0"),
-    ("grasp_generator: {reorient_deg: 120}\n", "grasp_generator.reorient_deg: expected >= 0 and <= 90 deg, got 120"),
-    ("grasp_generator: {keep_best: -3}\n", "grasp_generator.keep_best: expected >= 0 and <= 10000, got -3"),
-    ("grasp_generator: {seat_depth: 0.3}\n", "grasp_generator.seat_depth: expected >= 0 and <= 0.05 m, got 0.3"),
-    ("grasp_generator: {level_deg: -5}\n", "grasp_generator.level_deg: expected >= 0 and <= 90 deg, got -5"),
-    ("grasp_generator: {shadow_depth: -0.01}\n", "grasp_generator.shadow_depth: expected >= 0 and <= 0.2 m, got -0.01"),
-    ("grasp_generator: {own_shadow_depth: 1}\n", "grasp_generator.own_shadow_depth: expected >= 0 and <= 0.2 m, got 1"),
+    ("grasp_generator: {inference: {forward_passes: 0}}\n", "grasp_generator.inference.forward_passes: expected >= 1 and <= 64, got 0"),
+    ("grasp_generator: {inference: {reorient_deg: 120}}\n", "grasp_generator.inference.reorient_deg: expected >= 0 and <= 90 deg, got 120"),
+    ("grasp_generator: {inference: {keep_best: -3}}\n", "grasp_generator.inference.keep_best: expected >= 0 and <= 10000, got -3"),
+    ("grasp_generator: {inference: {seat_depth: 0.3}}\n", "grasp_generator.inference.seat_depth: expected >= 0 and <= 0.05 m, got 0.3"),
+    ("grasp_generator: {inference: {level_deg: -5}}\n", "grasp_generator.inference.level_deg: expected >= 0 and <= 90 deg, got -5"),
+    ("grasp_generator: {inference: {shadow_depth: -0.01}}\n", "grasp_generator.inference.shadow_depth: expected >= 0 and <= 0.2 m, got -0.01"),
+    ("grasp_generator: {inference: {own_shadow_depth: 1}}\n", "grasp_generator.inference.own_shadow_depth: expected >= 0 and <= 0.2 m, got 1"),
     ("grasp_generator: {max_grasps: 0}\n", "grasp_generator.max_grasps: expected >= 1 and <= 10000"),
-    ("grasp_generator: {region_edge: [0.6, 0.3]}\n", "grasp_generator.region_edge: expected [min, max]"),
+    ("grasp_generator: {inference: {region_edge: [0.6, 0.3]}}\n", "grasp_generator.inference.region_edge: expected [min, max] with min <= max"),
     ("plant_config: {time_step: 0.0}\n", "plant_config.time_step: expected a discrete plant"),
     ("planner: {ik_joint_margin: 0.8}\n", "planner.ik_joint_margin: expected >= 0 and <= 0.5 rad, got 0.8"),
 ])
@@ -151,22 +151,31 @@ def test_look_at_points_camera_z_at_target():
     np.testing.assert_allclose(X_WC.rotation().matrix().T @ X_WC.rotation().matrix(), np.eye(3), atol=1e-12)
 
 
-def test_grasp_generator_defaults_match_the_generator():
-    """The scenario's Contact-GraspNet settings default to the generator's own (angles in degrees there)."""
-    import inspect
+def test_inference_settings_are_the_checkpoints_with_the_scenarios_on_top(tmp_path):
+    """A scenario's grasp_generator.inference replaces single settings of those its checkpoint carries; the
+    generator the sequencer builds runs with exactly that."""
+    from grasping.contact_graspnet.checkpoint import DEFAULT_CHECKPOINT, read_checkpoint, save_checkpoint
+    from grasping.contact_graspnet.model import ContactGraspNet
+    from grasping.contact_graspnet.settings import InferenceConfig
+    from pickplace.sequencer import make_grasp_generator
 
-    from grasping.contact_graspnet.inference import ContactGraspNetGenerator
-    from pickplace.scenario import GraspGeneratorConfig
-
-    own = {k: p.default for k, p in inspect.signature(ContactGraspNetGenerator).parameters.items()}
-    config = GraspGeneratorConfig()
-    for key in ("keep_best", "max_grasps", "refine_widths", "cloud_check",
-                "top_down_weight", "seat_depth", "shadow_depth", "own_shadow_depth"):
-        assert getattr(config, key) == own[key], key
-    assert config.score_threshold is None and config.fallback_threshold is None  # the checkpoint's, else the paper's
-    assert np.radians(config.reorient_deg) == pytest.approx(own["reorient"])
-    assert np.radians(config.level_deg) == pytest.approx(own["level"])
-    assert list(config.region_edge) == list(own["region_edge"])
+    net = ContactGraspNet.from_checkpoint()
+    carried = InferenceConfig(score_threshold=0.05, fallback_threshold=0.04, keep_best=3)
+    ckpt = save_checkpoint(net, tmp_path / "calibrated.pt",
+                           {**read_checkpoint(DEFAULT_CHECKPOINT)["metadata"], "inference": carried.to_dict()})
+    scenario = load_scenario(write(tmp_path, f"grasp_generator: {{checkpoint: {ckpt}, inference: "
+                                             "{keep_best: 7, reorient_deg: 0}}\n"))
+    assert scenario.grasp_generator.inference.given() == {"forward_passes": 8, "keep_best": 7, "reorient_deg": 0.0}
+    config = make_grasp_generator(scenario.grasp_generator).__self__.config
+    assert config == InferenceConfig(score_threshold=0.05, fallback_threshold=0.04, keep_best=7, reorient_deg=0.0,
+                                     forward_passes=8)
+    shipped = make_grasp_generator(load_scenario(write(tmp_path, "{}\n")).grasp_generator).__self__.config
+    assert shipped == InferenceConfig(forward_passes=8)  # a checkpoint without settings: the defaults
+    with pytest.raises(ScenarioError, match=r"grasp_generator.inference.fallback_threshold: expected <= "
+                                            r"score_threshold \(0.03\), got 0.04"):
+        load_scenario(write(tmp_path, f"grasp_generator: {{checkpoint: {ckpt}, inference: {{score_threshold: 0.03}}}}\n"))
+    with pytest.raises(ScenarioError, match=r"grasp_generator.inference.magic"):
+        load_scenario(write(tmp_path, "grasp_generator: {inference: {magic: 1}}\n"))
 
 
 @pytest.mark.parametrize("text, expected", [
@@ -222,7 +231,7 @@ CAMERA = ("cameras:\n  - config:\n      name: c\n      depth: true\n      focal:
     ("table: {size: [1e6, 1, 0.05]}\n", "table.size[0]: expected > 0 and <= 10 m, got 1000000.0"),
     ("plant_config: {time_step: 10.0}\n", "plant_config.time_step: expected a discrete plant, time_step > 0 and <= 0.1 s"),
     ("planner: {velocity_scale: 3}\n", "planner.velocity_scale: expected > 0 and <= 1, got 3"),
-    ("grasp_generator: {score_threshold: 2}\n", "grasp_generator.score_threshold: expected >= 0 and <= 1, got 2"),
+    ("grasp_generator: {inference: {score_threshold: 2}}\n", "grasp_generator.inference.score_threshold: expected >= 0 and <= 1, got 2"),
     ("grasp_generator: {checkpoint: missing.pt}\n", "grasp_generator.checkpoint: checkpoint file not found"),
     ("objects: [{name: m, model: MESH, mass_kg: 0}]\n", "objects[0].mass_kg: expected > 0 and <= 1000 kg, got 0"),
     ("objects: [{name: m, model: MESH, mass_kg: 1e12}]\n", "objects[0].mass_kg: expected > 0 and <= 1000 kg"),
