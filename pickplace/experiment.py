@@ -28,6 +28,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 from pickplace.planning_scene import make_planning_scene
+from pickplace.reasoning import make_observer
 from pickplace.scenario import (
     Range,
     Scenario,
@@ -160,8 +161,9 @@ def run_attempt(scenario: Scenario, scene_name: str, poses: dict[str, list[float
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)
     others = [int(station.object_body(name).index()) for name in station.objects if name != target]
+    observer = make_observer(meshcat, scene.reasoning, f"{scene_name}_{target}_{attempt}")
     sequencer = builder.AddSystem(PickSequencer(planning, generate, target, label, scene.robot.initial_positions,
-                                                scene.planner, seed=seed, other_labels=others))
+                                                scene.planner, seed=seed, other_labels=others, observer=observer))
     d = station.diagram
     camera = station.camera_names[0]
     builder.Connect(d.GetOutputPort("arm.state"), sequencer.GetInputPort("arm.state"))
@@ -185,6 +187,8 @@ def run_attempt(scenario: Scenario, scene_name: str, poses: dict[str, list[float
         simulator.AdvanceTo(context.get_time() + 0.25)
     # Let what was released come to rest.
     simulator.AdvanceTo(context.get_time() + 0.5)
+    if observer is not None:
+        observer.hide(context.get_time())  # the next attempt shows its own
     record = sequencer.GetOutputPort("record").Eval(sequencer_context)
 
     poses_after, displaced, knocked = {}, [], []

@@ -36,6 +36,7 @@ from grasping.contact_graspnet.settings import InferenceOverrides
 from grasping.gripper import COMMAND_MARGIN
 from grasping.ranges import Range
 from pickplace.objects import check_model_file, check_object_model
+from pickplace.reasoning import ReasoningConfig
 
 PANDA_URDF = "package://drake_models/franka_description/urdf/panda_arm_hand.urdf"
 PANDA_HOME = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
@@ -280,6 +281,8 @@ class Scenario:
     visualization: VisualizationConfig = field(
         default_factory=lambda: VisualizationConfig(publish_contacts=False, publish_inertia=False,
                                                     publish_proximity=False))
+    # What Meshcat (live or recorded) shows of each attempt's decision: cloud, candidates, chosen grasp, path.
+    reasoning: ReasoningConfig = field(default_factory=ReasoningConfig)
     grasp_generator: GraspGeneratorConfig = field(default_factory=GraspGeneratorConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     # Folder of the YAML file; relative paths in it are resolved against this. Not a YAML key:

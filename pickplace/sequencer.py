@@ -19,7 +19,7 @@ import dataclasses
 import enum
 import importlib
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -34,6 +34,7 @@ from grasping.types import GraspSet
 from pickplace.feasibility import SceneCloud, filter_grasps
 from pickplace.planner import concatenate, held_object_box, plan_joint_motion, plan_pick
 from pickplace.planning_scene import PlanningScene, segment_columns
+from pickplace.reasoning import Decision
 from pickplace.scenario import GraspGeneratorConfig, PlannerConfig, check_generator_name
 
 OPEN_WIDTH = 0.08  # [m]
@@ -135,11 +136,14 @@ class PickSequencer(LeafSystem):
 
     def __init__(self, scene: PlanningScene, generate, target: str, target_label: int, q_home,
                  planner: PlannerConfig | None = None, seed: int = 0, max_plans: int = 5,
-                 period: float = 0.01, min_visible_points: int = 30, other_labels: Sequence[int] = ()):
+                 period: float = 0.01, min_visible_points: int = 30, other_labels: Sequence[int] = (),
+                 observer: Callable[[Decision], None] | None = None):
         """`generate(points_C, segments=, seed=, up_C=) -> GraspSet` (see make_grasp_generator); the
         target's points get segment 0, those of the other objects (label values `other_labels`) -2, -3, ...
         (objects not to grasp: Contact-GraspNet's cloud check counts the space hidden behind them as
-        occupied), the rest (table, bin, robot) -1; up_C is world +z in the camera frame."""
+        occupied), the rest (table, bin, robot) -1; up_C is world +z in the camera frame. `observer`: called
+        with the attempt's Decision (pickplace.reasoning) once it has perceived and planned or given up;
+        None: no Decision is made."""
         super().__init__()
         self._scene, self._generate, self._planner = scene, generate, planner or PlannerConfig()
         self._target, self._label, self._q_home = target, int(target_label), np.asarray(q_home, float)
@@ -148,6 +152,7 @@ class PickSequencer(LeafSystem):
             raise ValueError(f"other_labels {self._other_labels} include the target's label {self._label}")
         self._seed, self._max_plans = seed, max_plans
         self._min_visible = min_visible_points
+        self._observer = observer
         self.DeclareVectorInputPort("arm.state", 14)
         self.DeclareVectorInputPort("hand.state", 2)
         self.DeclareAbstractInputPort("point_cloud_C", AbstractValue.Make(PointCloud()))
@@ -279,6 +284,7 @@ class PickSequencer(LeafSystem):
         record.timings["generate"] = time.perf_counter() - t0
         record.grasps = len(grasps_C)
         if len(grasps_C) == 0:
+            self._observe(t, X_WC, points_C, segments)
             return self._finish(s, Cause.NO_GRASP_ON_TARGET, t, q)
 
         t0 = time.perf_counter()
@@ -291,6 +297,7 @@ class PickSequencer(LeafSystem):
         record.feasible = len(result.feasible)
         record.reasons = result.counts()
         if not result.feasible:
+            self._observe(t, X_WC, points_C, segments, grasps_C)
             return self._finish(s, Cause.NONE_FEASIBLE, t, q)
 
         t0 = time.perf_counter()
@@ -306,6 +313,7 @@ class PickSequencer(LeafSystem):
             record.plan_failures.append(plan.reason)
         record.timings["plan"] = time.perf_counter() - t0
         if not plan.success:
+            self._observe(t, X_WC, points_C, segments, grasps_C)
             return self._finish(s, Cause.PLANNING_FAILED, t, q)
 
         record.grasp = {"score": candidate.score, "width": candidate.width, "twin": candidate.twin,
@@ -316,4 +324,25 @@ class PickSequencer(LeafSystem):
         s.lift_end = parts["lift"].duration
         s.trajectory_start = t
         s.hand = candidate.opening  # the opening the filter checked
+        self._observe(t, X_WC, points_C, segments, grasps_C, candidate, (s.trajectory, s.second))
         self._enter(s, Mode.TO_GRASP, t)
+
+    def _observe(self, t, X_WC: RigidTransform, points_C, segments, grasps_C: GraspSet | None = None,
+                 candidate=None, trajectories=None) -> None:
+        """Hand the observer (if any) what this attempt saw and chose, in W; the hand's path sampled every 0.1 s
+        of the planned trajectories."""
+        if self._observer is None:
+            return
+        X = X_WC.GetAsMatrix4()
+        paths = [None, None]
+        plant, ctx = self._scene.plant, self._scene.plant_context
+        q_kept = plant.GetPositions(ctx)  # the planners' kinematics context is left as it was
+        for i, traj in enumerate(trajectories or ()):
+            times = np.linspace(traj.start_time(), traj.end_time(), max(2, int(traj.end_time() * 10) + 1))
+            paths[i] = np.array([self._scene.X_WG(traj.value(u).ravel()).translation() for u in times])
+        plant.SetPositions(ctx, q_kept)
+        self._observer(Decision(
+            time=t, points_W=points_C @ X[:3, :3].T + X[:3, 3], segments=segments,
+            grasps_W=None if grasps_C is None else grasps_C.transformed(X, "W"),
+            X_WG=None if candidate is None else np.asarray(candidate.X_WG), opening=0.0 if candidate is None
+            else candidate.opening, approach_W=paths[0], carry_W=paths[1]))

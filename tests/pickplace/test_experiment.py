@@ -224,3 +224,57 @@ def test_attempt_causes_say_what_happened(args, cause):
     from pickplace.experiment import attempt_cause
 
     assert attempt_cause(*args) == cause
+
+
+def test_playback_shows_each_attempts_cloud_candidates_chosen_grasp_and_path(smoke_run, playback_commands):
+    out, rows = smoke_run
+    commands = playback_commands((out.parent / "recordings" / "smoke.html").read_text())
+    drawn = {c["path"] for c in commands if c.get("type") == "set_object"}
+    tracks = {a["path"]: a["clip"]["tracks"] for c in commands if c.get("type") == "set_animation"
+              for a in c["animations"]}
+    for r in rows:
+        name = f"/reasoning/smoke_{r['target']}_{r['attempt']}"
+        assert {f"{name}/cloud", f"{name}/candidates/000", f"{name}/chosen/000", f"{name}/path/approach",
+                f"{name}/path/carry"} <= drawn, name
+        keys = next(t["keys"] for t in tracks[name] if t["name"] == ".visible")
+        decided = 30 * r["record"]["sim_times"]["to_grasp"]  # frames: shown from the decision on, then hidden
+        assert [k["value"] for k in keys] == [False, True, False]
+        assert abs(keys[1]["time"] - decided) <= 1 and keys[2]["time"] > keys[1]["time"]
+
+
+PROBE = """<script>
+setTimeout(() => {  // the scene tree under /reasoning as the browser built it, into the page title
+  const out = {};
+  (function walk(node, path) {
+    for (const [name, child] of Object.entries(node.children)) {
+      const p = path + "/" + name;
+      child.object.traverse(o => {
+        const a = o.geometry && o.geometry.attributes && o.geometry.attributes.position;
+        if (a) out[p] = {type: o.type, vertices: Array.from(a.array.slice(0, 6))};
+      });
+      walk(child, p);
+    }
+  })(viewer.scene_tree.find(["reasoning"]), "/reasoning");
+  document.title = JSON.stringify(out);
+}, 2000);
+</script>"""
+
+
+def test_browser_builds_the_chosen_grasp_where_it_was_executed(smoke_run, chromium, tmp_path):
+    import html as html_module
+    import re
+
+    out, rows = smoke_run
+    page = tmp_path / "probe.html"
+    page.write_text((out.parent / "recordings" / "smoke.html").read_text().replace("</body>", PROBE + "</body>"))
+    dom = chromium("--dump-dom", f"file://{page}").stdout
+    scene = json.loads(html_module.unescape(re.search(r"<title>(.*?)</title>", dom, re.S).group(1)))
+    for r in rows:
+        name = f"/reasoning/smoke_{r['target']}_{r['attempt']}"
+        assert scene[f"{name}/cloud"]["type"] == "Points"
+        assert scene[f"{name}/candidates/000"]["type"] == "LineSegments"
+        chosen = scene[f"{name}/chosen/000"]
+        assert chosen["type"] == "LineSegments"
+        # the outline's first segment starts at the hand's base: the executed grasp's position X_WG
+        np.testing.assert_allclose(chosen["vertices"][:3], np.asarray(r["record"]["grasp"]["X_WG"])[:3, 3],
+                                   atol=1e-4)

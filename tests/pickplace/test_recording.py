@@ -1,18 +1,10 @@
 """`pickplace run --record` writes a Meshcat playback that renders in a real (headless) browser."""
-import base64
-import os
-import re
-import shutil
-import subprocess
-
 import numpy as np
 import pytest
 from PIL import Image
 from pydrake.geometry import Meshcat
 
 from pickplace.cli import main
-
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 
 @pytest.fixture(scope="module")
@@ -22,44 +14,32 @@ def recording(demo_path, tmp_path_factory):
     return path
 
 
-def embedded_commands(html: str) -> bytes:
-    """The Meshcat commands that the page replays: msgpack blobs inlined as base64 data URLs."""
-    blobs = re.findall(r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)", html)
-    return b"".join(base64.b64decode(b) for b in blobs)
-
-
-def test_recording_is_a_self_contained_animation(recording):
+def test_recording_is_a_self_contained_animation(recording, playback_commands):
     html = recording.read_text()
     assert len(html) > 1_000_000  # meshes and textures are inlined
-    commands = embedded_commands(html)
-    assert commands.count(b"set_animation") == 1
+    commands = playback_commands(html)
+    animations = [c for c in commands if c["type"] == "set_animation"]
+    assert len(animations) == 1
+    drawn = {c["path"] for c in commands if c["type"] == "set_object"}
     for name in ("panda", "table", "bin", "mug", "cracker_box", "apple"):
-        assert f"/drake/illustration/{name}".encode() in commands, name
+        assert any(p.startswith(f"/drake/illustration/{name}") for p in drawn), name
     # 0.3 s at 30 frames/s: about 10 keyframes per animated track, for many tracks.
-    animation = commands[commands.index(b"set_animation"):]
-    assert animation.count(b"\xa4time") >= 9 * 10
+    tracks = [t for a in animations[0]["animations"] for t in a["clip"]["tracks"]]
+    assert len(tracks) >= 9 and sum(len(t["keys"]) for t in tracks) >= 9 * 10
     # Self-contained: nothing is fetched from a server.
     assert "src=\"http" not in html and "localhost:" not in html
 
 
-def screenshot(html_path, png_path, user_dir):
-    # WebGL through ANGLE's SwiftShader backend: "--use-gl=swiftshader" hangs Debian's Chromium 156.0.8078.149.
-    cmd = [CHROMIUM, "--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-           "--disable-quic", "--no-first-run", "--disable-background-networking", "--disable-component-update",
-           "--disable-sync", f"--user-data-dir={user_dir}", "--window-size=960,720",
-           "--virtual-time-budget=8000", f"--screenshot={png_path}", f"file://{html_path}"]
-    subprocess.run(cmd, check=True, capture_output=True, timeout=180)
+def screenshot(chromium, html_path, png_path):
+    chromium(f"--screenshot={png_path}", f"file://{html_path}")
     return np.asarray(Image.open(png_path).convert("RGB"), dtype=float)
 
 
-@pytest.mark.skipif(CHROMIUM is None and not os.environ.get("CI"),
-                    reason="Debian's chromium is not installed (make test installs it when run as root)")
-def test_playback_renders_the_scene_in_chromium(recording, tmp_path):
-    assert CHROMIUM is not None, "CI must have chromium (.ci/run installs it)"
+def test_playback_renders_the_scene_in_chromium(recording, chromium, tmp_path):
     empty = tmp_path / "empty.html"
     empty.write_text(Meshcat().StaticHtml())  # the same viewer page with nothing in it
-    scene = screenshot(recording, tmp_path / "scene.png", tmp_path / "profile_scene")
-    blank = screenshot(empty, tmp_path / "empty.png", tmp_path / "profile_empty")
+    scene = screenshot(chromium, recording, tmp_path / "scene.png")
+    blank = screenshot(chromium, empty, tmp_path / "empty.png")
     assert scene.shape == blank.shape
     changed = np.abs(scene - blank).max(axis=2) > 30
     assert changed.mean() > 0.05, f"only {changed.mean():.1%} of the pixels show the scene"
