@@ -17,6 +17,7 @@ exist.
 """
 import dataclasses
 import difflib
+import functools
 import math
 import re
 import typing
@@ -617,13 +618,15 @@ def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
         if path:
             _check_checkpoint(source, f"grasp_generator.{key}", Path(path).expanduser(), fmt)
     if gen.kind == "contact_graspnet":  # the settings as they will run: the checkpoint's, overridden
-        from grasping.contact_graspnet.checkpoint import DEFAULT_CHECKPOINT, read_checkpoint
-        from grasping.contact_graspnet.inference import InferenceConfig, checkpoint_inference
+        from grasping.contact_graspnet.checkpoint import DEFAULT_CHECKPOINT
+        from grasping.contact_graspnet.settings import InferenceConfig
 
         path = Path(gen.checkpoint).expanduser() if gen.checkpoint else DEFAULT_CHECKPOINT
-        carried = checkpoint_inference(read_checkpoint(path)["metadata"], where=f"{path}: inference.")
+        stat = path.stat()
         try:
-            InferenceConfig.from_dict(gen.inference.given(), base=carried, where="grasp_generator.inference.")
+            InferenceConfig.from_dict(gen.inference.given(), base=_carried_inference(str(path.resolve()),
+                                                                                     stat.st_mtime_ns, stat.st_size),
+                                      where="grasp_generator.inference.")
         except ValueError as exc:
             raise ScenarioError(f"{source}: {exc}") from None
 
@@ -640,6 +643,16 @@ def on_table(scenario: Scenario, p_WO: np.ndarray) -> bool:
     t = scenario.table
     return (abs(p_WO[0] - t.center_xy[0]) < t.size[0] / 2 and abs(p_WO[1] - t.center_xy[1]) < t.size[1] / 2
             and p_WO[2] > t.top_z - 0.02)
+
+
+@functools.lru_cache(maxsize=16)
+def _carried_inference(path: str, mtime_ns: int, size: int):
+    """The inference settings the checkpoint file ``path`` carries, read once per file version (a run loads
+    many scenarios of one checkpoint)."""
+    from grasping.contact_graspnet.checkpoint import read_checkpoint
+    from grasping.contact_graspnet.settings import checkpoint_inference
+
+    return checkpoint_inference(read_checkpoint(path)["metadata"], where=f"{path}: inference.")
 
 
 def _check_checkpoint(source: str, key: str, path: Path, fmt: str | None) -> None:
