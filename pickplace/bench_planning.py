@@ -153,14 +153,15 @@ def observe(station):
     return xyz[ok], labels[ok].astype(np.int64), object_labels
 
 
-def one_pick(scene, q0, cloud_points, cloud_labels, grasps: GraspSet, config, q_drop=None):
-    """Filtering + planning for one target; returns (timings dict, success, detail)."""
+def one_pick(scene, q0, cloud_points, cloud_labels, grasps: GraspSet, config, checks, q_drop=None):
+    """Filtering (``checks``: FilterConfig) + planning (``config``: PlannerConfig) for one target; returns
+    (timings dict, success, detail)."""
     t0 = time.perf_counter()
     timings = {}
     scene_cloud = SceneCloud.make(cloud_points, scene, segments=cloud_labels, q_robot=q0)
     timings["cloud"] = time.perf_counter() - t0
     t1 = time.perf_counter()
-    result = filter_grasps(scene, grasps, q0, None, config=config, max_feasible=3, scene_cloud=scene_cloud)
+    result = filter_grasps(scene, grasps, q0, None, config=checks, max_feasible=3, scene_cloud=scene_cloud)
     timings["filter"] = time.perf_counter() - t1
     counts = result.counts()
     plan, target = None, None
@@ -189,7 +190,7 @@ def one_pick(scene, q0, cloud_points, cloud_labels, grasps: GraspSet, config, q_
 
 def run(scenario_path: Path, repeats: int) -> tuple[str, dict]:
     scenario = load_scenario(scenario_path)
-    config = scenario.planner
+    config, checks = scenario.planner, scenario.filter
     t0 = time.perf_counter()
     station = make_station(scenario)
     points, labels, object_labels = observe(station)
@@ -210,7 +211,7 @@ def run(scenario_path: Path, repeats: int) -> tuple[str, dict]:
     successes = 0
     for rep in range(repeats):
         for name, gs in grasps.items():
-            timings, ok, detail, counts, duration, _ = one_pick(scene, q0, points, labels, gs, config, q_drop)
+            timings, ok, detail, counts, duration, _ = one_pick(scene, q0, points, labels, gs, config, checks, q_drop)
             totals.append(timings["total"])
             successes += ok
             for k, v in timings.items():
@@ -232,14 +233,14 @@ def run(scenario_path: Path, repeats: int) -> tuple[str, dict]:
          f"transit plans for the best feasible grasp (the next one if that fails). Every object is picked "
          f"from the same initial scene; {repeats} rounds."),
         "",
-        (f"Settings (scenario `planner`): free motions keep >= {config.min_clearance * 100:g} cm clearance "
+        (f"Settings (scenario `planner` and `filter`): free motions keep >= {config.min_clearance * 100:g} cm clearance "
          f"(optimised for {(config.min_clearance + config.collision_margin) * 100:g} cm, SNOPT, "
          f"{config.num_control_points} control points, order {config.spline_order}, URDF velocity and "
          f"acceleration limits x{config.velocity_scale:g} / x{config.acceleration_scale:g}); every trajectory "
          f"checked every {config.check_joint_step:g} rad and {config.check_cartesian_step * 100:g} cm of hand "
-         f"travel; hand vs cloud margin {config.hand_margin * 1e3:g} mm (target's own points "
-         f"{config.target_margin * 1e3:g} mm), opening = width + {config.width_margin * 100:g} cm; "
-         f"approach {config.pregrasp_distance * 100:g} cm and lift {config.lift_height * 100:g} cm at "
+         f"travel; hand vs cloud margin {checks.hand_margin * 1e3:g} mm (target's own points "
+         f"{checks.target_margin * 1e3:g} mm), opening = width + {checks.width_margin * 100:g} cm; "
+         f"approach {checks.pregrasp_distance * 100:g} cm and lift {checks.lift_height * 100:g} cm at "
          f"{config.cartesian_speed:g} m/s; time limit {config.time_limit:g} s per query."),
         "",
         "| measure | value |",

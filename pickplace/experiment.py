@@ -163,7 +163,8 @@ def run_attempt(scenario: Scenario, scene_name: str, poses: dict[str, list[float
     others = [int(station.object_body(name).index()) for name in station.objects if name != target]
     observer = make_observer(meshcat, scene.reasoning, f"{scene_name}_{target}_{attempt}")
     sequencer = builder.AddSystem(PickSequencer(planning, generate, target, label, scene.robot.initial_positions,
-                                                scene.planner, seed=seed, other_labels=others, observer=observer))
+                                                scene.planner, seed=seed, other_labels=others, observer=observer,
+                                                grasp_filter=scene.filter))
     d = station.diagram
     camera = station.camera_names[0]
     builder.Connect(d.GetOutputPort("arm.state"), sequencer.GetInputPort("arm.state"))

@@ -45,7 +45,7 @@ from scipy.spatial import cKDTree
 from grasping.gripper import BASELINE_DEPTH, MAX_OPENING, hand_boxes
 from grasping.types import GraspSet
 from pickplace.planning_scene import PlanningScene, StaticBox
-from pickplace.scenario import PlannerConfig
+from pickplace.scenario import FilterConfig
 
 SHOULDER_B = np.array([0.0, 0.0, 0.333])  # panda_joint2 axis in the base frame [m]
 MAX_WRIST_REACH = 0.95  # [m] shoulder to panda_hand origin, a generous bound of the Panda's reach
@@ -326,7 +326,7 @@ def twin_pose(X_WG: np.ndarray) -> np.ndarray:
 
 
 def filter_grasps(scene: PlanningScene, grasps, q_current, cloud=None, *, segments=None,
-                  config: PlannerConfig | None = None, q_nominal=None, max_feasible: int | None = None,
+                  config: FilterConfig | None = None, q_nominal=None, max_feasible: int | None = None,
                   X_WF=None, scene_cloud: SceneCloud | None = None,
                   time_limit: float | None = None) -> FilterResult:
     """Ranks the reachable, collision-free grasps of `grasps` (GraspSet, or (N, 4, 4) X_WG).
@@ -338,7 +338,7 @@ def filter_grasps(scene: PlanningScene, grasps, q_current, cloud=None, *, segmen
     time, so that machine load does not change the result] the IK stage stops there; the grasps it did
     not reach stay `not_evaluated`.
     """
-    config = config or PlannerConfig()
+    config = config or FilterConfig()
     timings = {"cloud": 0.0, "cheap_checks": 0.0, "ik": 0.0, "arm_checks": 0.0}
     t_start, cpu_start = time.perf_counter(), time.process_time()
     q_current = np.asarray(q_current, dtype=float)
@@ -405,7 +405,7 @@ def filter_grasps(scene: PlanningScene, grasps, q_current, cloud=None, *, segmen
     return FilterResult(feasible=feasible, candidates=candidates, timings=timings, ik_solves=ik_solves)
 
 
-def _cheap_checks(c: GraspCandidate, scene: PlanningScene, cloud: SceneCloud, config: PlannerConfig,
+def _cheap_checks(c: GraspCandidate, scene: PlanningScene, cloud: SceneCloud, config: FilterConfig,
                   shapes: dict, shoulder_W: np.ndarray) -> Reason | None:
     X = c.X_WG
     if not np.all(np.isfinite(X)) or not np.allclose(X[:3, :3].T @ X[:3, :3], np.eye(3), atol=1e-4):
@@ -478,7 +478,7 @@ def _twin_order(X: np.ndarray, q_current: np.ndarray, scene: PlanningScene) -> l
     return [False, True] if X[:3, 0] @ x_now >= 0 else [True, False]
 
 
-def _ik_checks(c: GraspCandidate, scene: PlanningScene, cloud: SceneCloud, config: PlannerConfig,
+def _ik_checks(c: GraspCandidate, scene: PlanningScene, cloud: SceneCloud, config: FilterConfig,
                q_current: np.ndarray, q_nominal: np.ndarray, timings: dict) -> tuple[Reason, int]:
     n_ik = 0
     worst = Reason.IK_FAILED_GRASP

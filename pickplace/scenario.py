@@ -191,30 +191,17 @@ class GraspGeneratorConfig:
 
 
 @dataclass
-class PlannerConfig:
-    """Grasp feasibility filter and motion planner settings (pickplace.feasibility, pickplace.planner)."""
+class FilterConfig:
+    """Grasp feasibility filter settings (pickplace.feasibility): which grasps the arm can reach and execute."""
     RANGES: typing.ClassVar[dict[str, Range]] = {
-        **{k: Range(0.0, 1.0, "m") for k in ("pregrasp_distance", "lift_height", "drop_height")},
-        **{k: Range(0.0, 0.1, "m") for k in ("min_clearance", "hand_margin", "target_margin", "width_margin",
-                                              "static_margin", "arm_cloud_margin", "arm_clearance",
-                                              "collision_margin", "influence_distance", "contact_clearance")},
-        **{k: Range(0.0, 600.0, "s", open_lo=True) for k in ("time_limit", "kto_attempt_time", "max_duration")},
+        **{k: Range(0.0, 1.0, "m") for k in ("pregrasp_distance", "lift_height")},
+        **{k: Range(0.0, 0.1, "m") for k in ("hand_margin", "target_margin", "width_margin", "static_margin",
+                                              "arm_cloud_margin", "arm_clearance")},
         "max_approach_up": Range(-1.0, 1.0), "max_feasible": Range(0, 100000),
         "ik_position_tolerance": Range(0.0, 0.1, "m", True), "ik_orientation_tolerance": Range(0.0, 1.0, "rad", True),
-        "max_approach_joint_step": Range(0.0, 2 * math.pi, "rad", True), "ik_joint_margin": Range(0.0, 0.5, "rad"),
-        "num_control_points": Range(2, 1000), "spline_order": Range(2, 10), "collision_samples": Range(1, 10000),
-        "max_refinements": Range(0, 100), "max_major_iterations": Range(1, 100000),
-        "max_minor_iterations": Range(1, 10**7), "optimality_tolerance": Range(0.0, 1.0, open_lo=True),
-        "velocity_scale": Range(0.0, 1.0, open_lo=True), "acceleration_scale": Range(0.0, 1.0, open_lo=True),
-        "cartesian_step": Range(0.0, 0.5, "m", True), "cartesian_speed": Range(0.0, 10.0, "m/s", True),
-        "max_joint_step": Range(0.0, 2 * math.pi, "rad", True), "rrt_step": Range(0.0, 2 * math.pi, "rad", True),
-        "rrt_max_iterations": Range(1, 10**7), "shortcut_iterations": Range(0, 10**6),
-        "check_joint_step": Range(0.0, 1.0, "rad", True), "check_cartesian_step": Range(0.0, 1.0, "m", True)}
+        "max_approach_joint_step": Range(0.0, 2 * math.pi, "rad", True), "ik_joint_margin": Range(0.0, 0.5, "rad")}
     pregrasp_distance: float = 0.10  # [m] back along the approach
-    lift_height: float = 0.15  # [m] straight up from the grasp
-    min_clearance: float = 0.01  # [m] arm and hand vs static scene (and itself) along free-space motions
-    time_limit: float = 5.0  # [s] per planning query (one free-space motion or one pick)
-    # -- Grasp filter.
+    lift_height: float = 0.15  # [m] straight up from the grasp (the sequencer raises it above tall clutter)
     hand_margin: float = 0.004  # [m] hand boxes grown by this for the point-cloud check
     target_margin: float = 0.0  # [m] the same for points of the grasped segment (when labels are known)
     width_margin: float = COMMAND_MARGIN  # [m] (0.01) the open hand is checked at grasp width + this (capped at 0.08)
@@ -224,13 +211,36 @@ class PlannerConfig:
     arm_cloud_margin: float = 0.005  # [m] arm link spheres vs cloud points
     arm_clearance: float = 0.003  # [m] arm at the grasp / pre-grasp / lift IK solutions vs static scene
     max_feasible: int = 0  # stop after this many feasible grasps (0: evaluate all)
-    ik_position_tolerance: float = 0.001  # [m]
+    ik_position_tolerance: float = 0.001  # [m] grasp, pre-grasp and lift IK
     ik_orientation_tolerance: float = 0.01  # [rad]
     max_approach_joint_step: float = 0.6  # [rad] largest joint change grasp <-> pre-grasp / lift IK
     # [rad] the grasp IK first looks for a solution this far inside every joint limit (then at the limits):
     # a wrist at its limit needs large joint steps to the pre-grasp and the lift (0.15 chosen on paired
     # replays of the experiment's first attempts: 44 picks against 40 at 0; BENCHMARKS.md).
     ik_joint_margin: float = 0.15
+
+
+@dataclass
+class PlannerConfig:
+    """Motion planner settings (pickplace.planner): free-space motions, the Cartesian approach and retreat."""
+    RANGES: typing.ClassVar[dict[str, Range]] = {
+        "drop_height": Range(0.0, 1.0, "m"),
+        **{k: Range(0.0, 0.1, "m") for k in ("min_clearance", "collision_margin", "influence_distance",
+                                              "contact_clearance")},
+        **{k: Range(0.0, 600.0, "s", open_lo=True) for k in ("time_limit", "kto_attempt_time", "max_duration")},
+        "ik_position_tolerance": Range(0.0, 0.1, "m", True), "ik_orientation_tolerance": Range(0.0, 1.0, "rad", True),
+        "num_control_points": Range(2, 1000), "spline_order": Range(2, 10), "collision_samples": Range(1, 10000),
+        "max_refinements": Range(0, 100), "max_major_iterations": Range(1, 100000),
+        "max_minor_iterations": Range(1, 10**7), "optimality_tolerance": Range(0.0, 1.0, open_lo=True),
+        "velocity_scale": Range(0.0, 1.0, open_lo=True), "acceleration_scale": Range(0.0, 1.0, open_lo=True),
+        "cartesian_step": Range(0.0, 0.5, "m", True), "cartesian_speed": Range(0.0, 10.0, "m/s", True),
+        "max_joint_step": Range(0.0, 2 * math.pi, "rad", True), "rrt_step": Range(0.0, 2 * math.pi, "rad", True),
+        "rrt_max_iterations": Range(1, 10**7), "shortcut_iterations": Range(0, 10**6),
+        "check_joint_step": Range(0.0, 1.0, "rad", True), "check_cartesian_step": Range(0.0, 1.0, "m", True)}
+    min_clearance: float = 0.01  # [m] arm and hand vs static scene (and itself) along free-space motions
+    time_limit: float = 5.0  # [s] per planning query (one free-space motion or one pick)
+    ik_position_tolerance: float = 0.001  # [m] IK of the Cartesian waypoints and the drop pose
+    ik_orientation_tolerance: float = 0.01  # [rad]
     # -- Free-space motions: KinematicTrajectoryOptimization (B-spline) with SNOPT.
     num_control_points: int = 10
     spline_order: int = 4
@@ -285,6 +295,7 @@ class Scenario:
     # What Meshcat (live or recorded) shows of each attempt's decision: cloud, candidates, chosen grasp, path.
     reasoning: ReasoningConfig = field(default_factory=ReasoningConfig)
     grasp_generator: GraspGeneratorConfig = field(default_factory=GraspGeneratorConfig)
+    filter: FilterConfig = field(default_factory=FilterConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     # Folder of the YAML file; relative paths in it are resolved against this. Not a YAML key:
     # load_scenario sets it on the instance.

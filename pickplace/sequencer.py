@@ -35,7 +35,7 @@ from pickplace.feasibility import SceneCloud, filter_grasps
 from pickplace.planner import concatenate, held_object_box, plan_joint_motion, plan_pick
 from pickplace.planning_scene import PlanningScene, segment_columns
 from pickplace.reasoning import Decision
-from pickplace.scenario import GraspGeneratorConfig, PlannerConfig, check_generator_name
+from pickplace.scenario import FilterConfig, GraspGeneratorConfig, PlannerConfig, check_generator_name
 
 OPEN_WIDTH = 0.08  # [m]
 CLOSE_TIME = 1.0  # [s] of simulated time given to the fingers to close
@@ -137,7 +137,7 @@ class PickSequencer(LeafSystem):
     def __init__(self, scene: PlanningScene, generate, target: str, target_label: int, q_home,
                  planner: PlannerConfig | None = None, seed: int = 0, max_plans: int = 5,
                  period: float = 0.01, min_visible_points: int = 30, other_labels: Sequence[int] = (),
-                 observer: Callable[[Decision], None] | None = None):
+                 observer: Callable[[Decision], None] | None = None, grasp_filter: FilterConfig | None = None):
         """`generate(points_C, segments=, seed=, up_C=) -> GraspSet` (see make_grasp_generator); the
         target's points get segment 0, those of the other objects (label values `other_labels`) -2, -3, ...
         (objects not to grasp: Contact-GraspNet's cloud check counts the space hidden behind them as
@@ -146,6 +146,7 @@ class PickSequencer(LeafSystem):
         None: no Decision is made."""
         super().__init__()
         self._scene, self._generate, self._planner = scene, generate, planner or PlannerConfig()
+        self._filter = grasp_filter or FilterConfig()
         self._target, self._label, self._q_home = target, int(target_label), np.asarray(q_home, float)
         self._other_labels = [int(label) for label in other_labels]
         if self._label in self._other_labels:
@@ -251,13 +252,13 @@ class PickSequencer(LeafSystem):
         s.q_hold = q.copy()
         self._enter(s, Mode.DONE, t)
 
-    def _planner_for(self, cloud_W: SceneCloud) -> PlannerConfig:
-        """The planner settings for this scene: the lift carries the target's bottom 3 cm above the
+    def _filter_for(self, cloud_W: SceneCloud) -> FilterConfig:
+        """The filter settings for this scene: the lift carries the target's bottom 3 cm above the
         highest observed other object, so that the transport starts clear of the clutter."""
         others = cloud_W.points_W[cloud_W.segments != 0] if cloud_W.segments is not None else cloud_W.points_W
         top = others[:, 2].max() - self._scene.table_top_z if len(others) else 0.0
-        lift = float(np.clip(top + LIFT_CLEARANCE, self._planner.lift_height, MAX_LIFT))
-        return dataclasses.replace(self._planner, lift_height=lift)
+        lift = float(np.clip(top + LIFT_CLEARANCE, self._filter.lift_height, MAX_LIFT))
+        return dataclasses.replace(self._filter, lift_height=lift)
 
     def _perceive_and_plan(self, context, s: _State, q, t):
         record = s.record
@@ -289,9 +290,9 @@ class PickSequencer(LeafSystem):
 
         t0 = time.perf_counter()
         cloud_W = SceneCloud.make(X_WC.multiply(points_C.T).T, self._scene, segments=segments, q_robot=q)
-        planner = self._planner_for(cloud_W)
-        record.lift_height = planner.lift_height
-        result = filter_grasps(self._scene, grasps_C, q, scene_cloud=cloud_W, config=planner,
+        checks = self._filter_for(cloud_W)
+        record.lift_height = checks.lift_height
+        result = filter_grasps(self._scene, grasps_C, q, scene_cloud=cloud_W, config=checks,
                                X_WF=X_WC.GetAsMatrix4(), max_feasible=self._max_plans)
         record.timings["filter"] = time.perf_counter() - t0
         record.feasible = len(result.feasible)
@@ -306,7 +307,7 @@ class PickSequencer(LeafSystem):
         target_points = cloud_W.points_W[cloud_W.segments == 0]
         for candidate in result.feasible[:self._max_plans]:
             record.plans_tried += 1
-            plan = plan_pick(self._scene, q, candidate, planner, cloud_obstacles=columns,
+            plan = plan_pick(self._scene, q, candidate, self._planner, cloud_obstacles=columns,
                              held_box=held_object_box(target_points, candidate.X_WG))
             if plan.success:
                 break

@@ -18,7 +18,7 @@ from pickplace.feasibility import (
     twin_pose,
 )
 from pickplace.planning_scene import BoxObstacle, StaticBox, make_planning_scene
-from pickplace.scenario import PlannerConfig
+from pickplace.scenario import FilterConfig
 
 A_CENTER, A_SIZE = np.array([0.55, 0.0, 0.05]), np.array([0.05, 0.05, 0.10])  # target, segment 1
 B_CENTER, B_SIZE = np.array([0.55, 0.09, 0.05]), np.array([0.05, 0.05, 0.10])  # neighbour, segment 2
@@ -108,7 +108,7 @@ def test_reason_of_each_grasp(filtered, i):
 
 def test_feasible_grasps_have_ik_solutions_that_reach_the_poses(scene, filtered):
     assert len(filtered.feasible) >= 2
-    config = PlannerConfig()
+    config = FilterConfig()
     for c in filtered.feasible:
         for q, X in ((c.q_grasp, c.X_WG), (c.q_pregrasp, c.X_WG_pregrasp), (c.q_lift, c.X_WG_lift)):
             assert scene.within_limits(q)
@@ -269,5 +269,5 @@ def test_too_narrow_width_is_retried_fully_open(scene, cloud, filtered):
     X = top_down(A_CENTER + [0, 0, 0.03], np.pi / 2)[None]
     grasps = GraspSet(X, np.array([0.03]), np.ones(1), X[:, :3, 3], np.array([1]), "W")
     strict = filter_grasps(scene, grasps, scene.q_nominal, points, segments=segments,
-                           config=PlannerConfig(open_wide_retry=False))
+                           config=FilterConfig(open_wide_retry=False))
     assert strict.reasons == [Reason.HAND_COLLIDES_WITH_CLOUD.value]

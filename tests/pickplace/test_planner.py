@@ -352,7 +352,7 @@ def test_demo_scene_pick_from_the_rendered_cloud(demo_path):
     assert all(len(g) > 0 for g in grasps.values())
     q0 = np.asarray(scenario.robot.initial_positions)
     timings, ok, detail, counts, duration, target = one_pick(scene, q0, points, labels, grasps["sugar_box"],
-                                                              scenario.planner)
+                                                              scenario.planner, scenario.filter)
     assert ok, detail
     assert target == object_labels["sugar_box"]
     assert counts.get("feasible", 0) >= 1

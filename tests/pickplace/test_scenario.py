@@ -125,7 +125,8 @@ def test_wrong_mesh_suffix(tmp_path):
     ("grasp_generator: {max_grasps: 0}\n", "grasp_generator.max_grasps: expected >= 1 and <= 10000"),
     ("grasp_generator: {inference: {region_edge: [0.6, 0.3]}}\n", "grasp_generator.inference.region_edge: expected [min, max] with min <= max"),
     ("plant_config: {time_step: 0.0}\n", "plant_config.time_step: expected a discrete plant"),
-    ("planner: {ik_joint_margin: 0.8}\n", "planner.ik_joint_margin: expected >= 0 and <= 0.5 rad, got 0.8"),
+    ("filter: {ik_joint_margin: 0.8}\n", "filter.ik_joint_margin: expected >= 0 and <= 0.5 rad, got 0.8"),
+    ("planner: {ik_joint_margin: 0.1}\n", "planner.ik_joint_margin: unknown key"),
 ])
 def test_semantic_errors(tmp_path, text, key):
     with pytest.raises(ScenarioError) as err:

@@ -28,7 +28,8 @@ def view(demo_path):
 def run(view, generate, target="tomato_soup_can", label=None, until=0.2, **kwargs):
     scenario, ports, labels, scene = view
     sequencer = PickSequencer(scene, generate, target, labels[target] if label is None else label,
-                              scenario.robot.initial_positions, scenario.planner, seed=2, **kwargs)
+                              scenario.robot.initial_positions, scenario.planner, seed=2,
+                              grasp_filter=scenario.filter, **kwargs)
     simulator = Simulator(sequencer)
     context = simulator.get_mutable_context()
     for port, name in [("arm.state", "arm.state"), ("hand.state", "hand.state"),
@@ -71,13 +72,13 @@ def test_plans_and_starts_the_approach(view):
     record = sequencer.GetOutputPort("record").Eval(context)
     assert record.grasps > 0 and record.feasible > 0 and record.plans_tried >= 1, record
     assert sequencer._state(context).mode == Mode.TO_GRASP
-    assert record.lift_height >= scenario.planner.lift_height
+    assert record.lift_height >= scenario.filter.lift_height
     # The arm command follows the planned trajectory away from home; the hand opens to width + margin.
     q_d = sequencer.GetOutputPort("arm.desired_state").Eval(context)
     assert np.linalg.norm(q_d[:7] - scenario.robot.initial_positions) > 1e-3
     assert np.linalg.norm(q_d[7:]) > 1e-3
     width = sequencer.GetOutputPort("hand.width").Eval(context)[0]
-    assert width == pytest.approx(min(OPEN_WIDTH, record.grasp["width"] + scenario.planner.width_margin))
+    assert width == pytest.approx(min(OPEN_WIDTH, record.grasp["width"] + scenario.filter.width_margin))
 
 
 def test_the_generator_sees_the_other_objects_as_negative_segments(view):
