@@ -24,6 +24,7 @@ import numpy as np
 from grasping.benchmarks import machine, write_section
 from grasping.gripper import BASELINE_DEPTH, MAX_GRASP_WIDTH
 from grasping.types import GraspSet
+from pickplace import perception
 from pickplace.bench import REPO
 from pickplace.feasibility import SceneCloud, filter_grasps
 from pickplace.objects import library_object
@@ -136,21 +137,13 @@ def synthesize_grasps(scenario, labels: dict[str, int], seed: int = 0, per_objec
 
 
 def observe(station):
-    """camera0's cloud in W (N, 3) with its per-point labels, and the object labels."""
-    diagram, plant = station.diagram, station.plant
-    context = diagram.CreateDefaultContext()
-    diagram.GetInputPort("arm.desired_state").FixValue(context, station.default_arm_command())
-    diagram.GetInputPort("hand.width").FixValue(context, [station.scenario.robot.initial_hand_width])
-    name = station.camera_names[0]
-    xyz = diagram.GetOutputPort(f"{name}.point_cloud_W").Eval(context).xyzs().T
-    labels = diagram.GetOutputPort(f"{name}.label_image").Eval(context).data[:, :, 0].reshape(-1)
-    inspector = diagram.GetOutputPort("query_object").Eval(context).inspector()
-    object_labels = {}
-    for obj in station.objects:
-        g = plant.GetVisualGeometriesForBody(station.object_body(obj))[0]
-        object_labels[obj] = int(inspector.GetPerceptionProperties(g).GetProperty("label", "id"))
-    ok = np.all(np.isfinite(xyz), axis=1)
-    return xyz[ok], labels[ok].astype(np.int64), object_labels
+    """camera0's cloud in W (N, 3) with its per-point segments (pickplace.perception), and each object's
+    segment."""
+    context = station.diagram.CreateDefaultContext()
+    station.diagram.GetInputPort("arm.desired_state").FixValue(context, station.default_arm_command())
+    station.diagram.GetInputPort("hand.width").FixValue(context, [station.scenario.robot.initial_hand_width])
+    seen = perception.observe(station, context)
+    return seen.points_W, seen.segments, {name: seen.segment_id(name) for name in seen.segment_names}
 
 
 def one_pick(scene, q0, cloud_points, cloud_labels, grasps: GraspSet, config, checks, q_drop=None):

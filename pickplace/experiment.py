@@ -27,6 +27,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
+from pickplace.perception import PerceptionSystem
 from pickplace.planning_scene import make_planning_scene
 from pickplace.reasoning import make_observer
 from pickplace.scenario import (
@@ -157,21 +158,20 @@ def run_attempt(scenario: Scenario, scene_name: str, poses: dict[str, list[float
         scene.visualization.delete_on_initialization_event = False
     station = make_station(scene, meshcat=meshcat, time_origin=start_time)
     planning = make_planning_scene(scene)
-    label = int(station.object_body(target).index())
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)
-    others = [int(station.object_body(name).index()) for name in station.objects if name != target]
+    perception = builder.AddNamedSystem("perception", PerceptionSystem.for_station(station))
     observer = make_observer(meshcat, scene.reasoning, f"{scene_name}_{target}_{attempt}")
-    sequencer = builder.AddSystem(PickSequencer(planning, generate, target, label, scene.robot.initial_positions,
-                                                scene.planner, seed=seed, other_labels=others, observer=observer,
-                                                grasp_filter=scene.filter))
+    sequencer = builder.AddNamedSystem("sequencer", PickSequencer(
+        planning, generate, target, scene.robot.initial_positions, scene.planner, seed=seed, observer=observer,
+        grasp_filter=scene.filter))
     d = station.diagram
     camera = station.camera_names[0]
+    for port in ("point_cloud_C", "label_image", "X_WC"):
+        builder.Connect(d.GetOutputPort(f"{camera}.{port}"), perception.GetInputPort(port))
+    builder.Connect(perception.GetOutputPort("observation"), sequencer.GetInputPort("observation"))
     builder.Connect(d.GetOutputPort("arm.state"), sequencer.GetInputPort("arm.state"))
     builder.Connect(d.GetOutputPort("hand.state"), sequencer.GetInputPort("hand.state"))
-    builder.Connect(d.GetOutputPort(f"{camera}.point_cloud_C"), sequencer.GetInputPort("point_cloud_C"))
-    builder.Connect(d.GetOutputPort(f"{camera}.label_image"), sequencer.GetInputPort("label_image"))
-    builder.Connect(d.GetOutputPort(f"{camera}.X_WC"), sequencer.GetInputPort("X_WC"))
     builder.Connect(sequencer.GetOutputPort("arm.desired_state"), d.GetInputPort("arm.desired_state"))
     builder.Connect(sequencer.GetOutputPort("hand.width"), d.GetInputPort("hand.width"))
     diagram = builder.Build()

@@ -1,4 +1,5 @@
-"""Perception: a station camera's depth and label images -> a segmented point cloud.
+"""Perception: a station camera's depth and label images -> a segmented point cloud (the Drake system
+:class:`PerceptionSystem`, or :func:`observe` on a station's context).
 
 The depth camera's point cloud has one point per pixel (row-major), so the label
 image gives each point the label of the body it belongs to. The station's labels
@@ -10,8 +11,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
-from pydrake.systems.framework import Context
+from pydrake.perception import PointCloud
+from pydrake.systems.framework import Context, LeafSystem
+from pydrake.systems.sensors import ImageLabel16I
 
 from pickplace.station import Station
 
@@ -45,6 +49,51 @@ def object_labels(station: Station) -> dict[int, str]:
     return {int(station.object_body(name).index()): name for name in station.objects}
 
 
+def segment_cloud(cloud: PointCloud, label_image: ImageLabel16I, X_WC: RigidTransform, names: list[str],
+                  labels: list[int]) -> Observation:
+    """The one label-to-segments step: the camera's cloud (one point per pixel, row-major) without invalid
+    points, each point the segment ``names.index(name)`` of the object whose label value (``labels``, in the
+    order of ``names``) its pixel shows, NO_SEGMENT elsewhere."""
+    xyz = cloud.xyzs().T
+    valid = np.isfinite(xyz).all(axis=1)
+    seen = label_image.data[:, :, 0].reshape(-1)[valid]
+    segments = np.full(int(valid.sum()), NO_SEGMENT, dtype=np.int64)
+    for segment, label in enumerate(labels):
+        segments[seen == label] = segment
+    colors = cloud.rgbs().T[valid].copy() if cloud.has_rgbs() else np.zeros((int(valid.sum()), 3), np.uint8)
+    return Observation(points_C=xyz[valid].astype(np.float64), colors=colors, segments=segments,
+                       segment_names=list(names), X_WC=RigidTransform(X_WC))
+
+
+class PerceptionSystem(LeafSystem):
+    """A camera's cloud and label image -> the segmented cloud (Observation), evaluated when read.
+
+    Ports: inputs ``point_cloud_C`` (PointCloud), ``label_image`` (ImageLabel16I), ``X_WC`` (RigidTransform);
+    output ``observation`` (Observation). ``names``: the objects, in segment order; ``labels``: their label
+    values in the image (the station labels each body with its body index: :func:`object_labels`)."""
+
+    def __init__(self, names: list[str], labels: list[int]):
+        super().__init__()
+        if len(names) != len(labels) or len(set(labels)) != len(labels):
+            raise ValueError(f"need one distinct label per object, got names {names} and labels {labels}")
+        self._names, self._labels = list(names), [int(v) for v in labels]
+        self.DeclareAbstractInputPort("point_cloud_C", AbstractValue.Make(PointCloud()))
+        self.DeclareAbstractInputPort("label_image", AbstractValue.Make(ImageLabel16I()))
+        self.DeclareAbstractInputPort("X_WC", AbstractValue.Make(RigidTransform()))
+        empty = Observation(np.zeros((0, 3)), np.zeros((0, 3), np.uint8), np.zeros(0, np.int64), self._names,
+                            RigidTransform())
+        self.DeclareAbstractOutputPort("observation", lambda: AbstractValue.Make(empty), self._calc)
+
+    @classmethod
+    def for_station(cls, station: Station) -> PerceptionSystem:
+        names = list(station.objects)
+        return cls(names, [int(station.object_body(name).index()) for name in names])
+
+    def _calc(self, context, output) -> None:
+        output.set_value(segment_cloud(self.get_input_port(0).Eval(context), self.get_input_port(1).Eval(context),
+                                       self.get_input_port(2).Eval(context), self._names, self._labels))
+
+
 def observe(station: Station, context: Context, camera: str | None = None) -> Observation:
     """Renders `camera` (default: the first) in the station's `context` and segments its cloud.
 
@@ -52,15 +101,8 @@ def observe(station: Station, context: Context, camera: str | None = None) -> Ob
     """
     camera = camera or station.camera_names[0]
     diagram = station.diagram
-    cloud = diagram.GetOutputPort(f"{camera}.point_cloud_C").Eval(context)
-    labels = diagram.GetOutputPort(f"{camera}.label_image").Eval(context).data[:, :, 0].reshape(-1)
-    X_WC = diagram.GetOutputPort(f"{camera}.X_WC").Eval(context)
-    xyz = cloud.xyzs().T
-    valid = np.isfinite(xyz).all(axis=1)
     names = list(station.objects)
-    label_to_segment = {label: names.index(name) for label, name in object_labels(station).items()}
-    segments = np.full(int(valid.sum()), NO_SEGMENT, dtype=np.int64)
-    for label, segment in label_to_segment.items():
-        segments[labels[valid] == label] = segment
-    return Observation(points_C=xyz[valid].astype(np.float64), colors=cloud.rgbs().T[valid].copy(),
-                       segments=segments, segment_names=names, X_WC=RigidTransform(X_WC))
+    return segment_cloud(diagram.GetOutputPort(f"{camera}.point_cloud_C").Eval(context),
+                         diagram.GetOutputPort(f"{camera}.label_image").Eval(context),
+                         diagram.GetOutputPort(f"{camera}.X_WC").Eval(context), names,
+                         [int(station.object_body(name).index()) for name in names])

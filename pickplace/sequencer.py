@@ -8,8 +8,8 @@ Planning runs inside the PERCEIVE update, so it takes wall time but no simulated
 The outcome of the attempt (`AttemptRecord`) says where it stopped; whether the object
 ended in the bin is judged by the experiment runner from the plant state.
 
-Ports: inputs `arm.state` (14), `hand.state` (2), `point_cloud_C` (PointCloud),
-`label_image` (ImageLabel16I), `X_WC` (RigidTransform); outputs `arm.desired_state`
+Ports: inputs `arm.state` (14), `hand.state` (2), `observation` (pickplace.perception.Observation: the
+camera's segmented cloud, from PerceptionSystem); outputs `arm.desired_state`
 (14) and `hand.width` (1), which connect to the station's ports of the same names,
 and `record` (AttemptRecord).
 """
@@ -19,19 +19,18 @@ import dataclasses
 import enum
 import importlib
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
-from pydrake.perception import PointCloud
 from pydrake.systems.framework import BasicVector, LeafSystem
-from pydrake.systems.sensors import ImageLabel16I
 
 from grasping.cloud import up_in_camera
 from grasping.types import GraspSet
 from pickplace.feasibility import SceneCloud, filter_grasps
+from pickplace.perception import Observation
 from pickplace.planner import concatenate, held_object_box, plan_joint_motion, plan_pick
 from pickplace.planning_scene import PlanningScene, segment_columns
 from pickplace.reasoning import Decision
@@ -134,31 +133,28 @@ def make_grasp_generator(config: GraspGeneratorConfig, kind: str | None = None):
 class PickSequencer(LeafSystem):
     """Drives one pick of `target` (label value `target_label` in the camera's label image)."""
 
-    def __init__(self, scene: PlanningScene, generate, target: str, target_label: int, q_home,
+    def __init__(self, scene: PlanningScene, generate, target: str, q_home,
                  planner: PlannerConfig | None = None, seed: int = 0, max_plans: int = 5,
-                 period: float = 0.01, min_visible_points: int = 30, other_labels: Sequence[int] = (),
+                 period: float = 0.01, min_visible_points: int = 30,
                  observer: Callable[[Decision], None] | None = None, grasp_filter: FilterConfig | None = None):
-        """`generate(points_C, segments=, seed=, up_C=) -> GraspSet` (see make_grasp_generator); the
-        target's points get segment 0, those of the other objects (label values `other_labels`) -2, -3, ...
-        (objects not to grasp: Contact-GraspNet's cloud check counts the space hidden behind them as
-        occupied), the rest (table, bin, robot) -1; up_C is world +z in the camera frame. `observer`: called
+        """`generate(points_C, segments=, seed=, up_C=) -> GraspSet` (see make_grasp_generator) is called
+        with the observation's points: the target's get segment 0, those of the other objects -2, -3, ... (in
+        the observation's segment order; objects not to grasp: Contact-GraspNet's cloud check counts the
+        space hidden behind them as occupied), the rest (table, bin, robot) -1; up_C is world +z in the
+        camera frame. `observer`: called
         with the attempt's Decision (pickplace.reasoning) once it has perceived and planned or given up;
         None: no Decision is made."""
         super().__init__()
         self._scene, self._generate, self._planner = scene, generate, planner or PlannerConfig()
         self._filter = grasp_filter or FilterConfig()
-        self._target, self._label, self._q_home = target, int(target_label), np.asarray(q_home, float)
-        self._other_labels = [int(label) for label in other_labels]
-        if self._label in self._other_labels:
-            raise ValueError(f"other_labels {self._other_labels} include the target's label {self._label}")
+        self._target, self._q_home = target, np.asarray(q_home, float)
         self._seed, self._max_plans = seed, max_plans
         self._min_visible = min_visible_points
         self._observer = observer
         self.DeclareVectorInputPort("arm.state", 14)
         self.DeclareVectorInputPort("hand.state", 2)
-        self.DeclareAbstractInputPort("point_cloud_C", AbstractValue.Make(PointCloud()))
-        self.DeclareAbstractInputPort("label_image", AbstractValue.Make(ImageLabel16I()))
-        self.DeclareAbstractInputPort("X_WC", AbstractValue.Make(RigidTransform()))
+        self.DeclareAbstractInputPort("observation", AbstractValue.Make(
+            Observation(np.zeros((0, 3)), np.zeros((0, 3), np.uint8), np.zeros(0, np.int64), [], RigidTransform())))
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(_State(record=AttemptRecord(target))))
         deps = {self.time_ticket(), self.abstract_state_ticket(self._state_index)}
         self.DeclareVectorOutputPort("arm.desired_state", 14, self._calc_arm, prerequisites_of_calc=deps)
@@ -263,13 +259,10 @@ class PickSequencer(LeafSystem):
     def _perceive_and_plan(self, context, s: _State, q, t):
         record = s.record
         t0 = time.perf_counter()
-        cloud = self.get_input_port(2).Eval(context)
-        labels = self.get_input_port(3).Eval(context).data[:, :, 0].reshape(-1)
-        X_WC = self.get_input_port(4).Eval(context)
-        xyz = cloud.xyzs().T
-        valid = np.isfinite(xyz).all(axis=1)
-        points_C = xyz[valid].astype(np.float64)
-        segments = np.where(labels[valid] == self._label, 0, -1).astype(np.int64)
+        seen: Observation = self.get_input_port(2).Eval(context)
+        X_WC, points_C, names = seen.X_WC, seen.points_C, seen.segment_names
+        target = names.index(self._target) if self._target in names else None
+        segments = np.where(seen.segments == target, 0, -1).astype(np.int64)
         record.visible_points = int((segments == 0).sum())
         record.timings["perceive"] = time.perf_counter() - t0
         if record.visible_points < self._min_visible:
@@ -277,8 +270,8 @@ class PickSequencer(LeafSystem):
 
         t0 = time.perf_counter()
         objects = segments.copy()
-        for k, label in enumerate(self._other_labels):
-            objects[labels[valid] == label] = -2 - k
+        for k, other in enumerate(i for i, name in enumerate(names) if name != self._target):
+            objects[seen.segments == other] = -2 - k
         grasps_C: GraspSet = self._generate(points_C, segments=objects, seed=self._seed,
                                             up_C=up_in_camera(X_WC.rotation().matrix()))
         grasps_C = grasps_C.select(grasps_C.segment_ids == 0)

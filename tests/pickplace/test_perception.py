@@ -40,3 +40,24 @@ def test_segment_points_lie_on_their_object(observation):
         # Within the object's bounding box (origin at its bottom centre), up to depth noise and settling.
         assert (np.abs(p_O[:, :2]) <= extents[:2] / 2 + 0.01).all(axis=1).mean() > 0.98, name
         assert ((p_O[:, 2] > -0.01) & (p_O[:, 2] < extents[2] + 0.01)).mean() > 0.98, name
+
+
+def test_the_perception_system_gives_the_same_segmented_cloud(observation, demo_path):
+    """PerceptionSystem alone, its inputs fixed to the camera's outputs: the Observation observe() gives."""
+    from pickplace.perception import PerceptionSystem
+
+    station, _ = observation
+    context = station.diagram.CreateDefaultContext()
+    hold_initial_configuration(station, context)
+    obs = observe(station, context)
+    system = PerceptionSystem.for_station(station)
+    own = system.CreateDefaultContext()
+    for port in ("point_cloud_C", "label_image", "X_WC"):
+        system.GetInputPort(port).FixValue(own, station.diagram.GetOutputPort(f"camera0.{port}").Eval(context))
+    seen = system.GetOutputPort("observation").Eval(own)
+    np.testing.assert_array_equal(seen.points_C, obs.points_C)
+    np.testing.assert_array_equal(seen.segments, obs.segments)
+    assert seen.segment_names == obs.segment_names
+    np.testing.assert_allclose(seen.X_WC.GetAsMatrix4(), obs.X_WC.GetAsMatrix4())
+    with pytest.raises(ValueError, match="one distinct label per object"):
+        PerceptionSystem(["a", "b"], [3, 3])

@@ -4,6 +4,7 @@ import pytest
 from pydrake.systems.analysis import Simulator
 
 from grasping.types import GraspSet
+from pickplace.perception import segment_cloud
 from pickplace.planning_scene import make_planning_scene
 from pickplace.scenario import load_scenario
 from pickplace.sequencer import OPEN_WIDTH, Mode, PickSequencer, make_grasp_generator
@@ -26,16 +27,18 @@ def view(demo_path):
 
 
 def run(view, generate, target="tomato_soup_can", label=None, until=0.2, **kwargs):
+    """The sequencer on the fixed view; ``label``: the target's label value in the image (default its own)."""
     scenario, ports, labels, scene = view
-    sequencer = PickSequencer(scene, generate, target, labels[target] if label is None else label,
-                              scenario.robot.initial_positions, scenario.planner, seed=2,
+    sequencer = PickSequencer(scene, generate, target, scenario.robot.initial_positions, scenario.planner, seed=2,
                               grasp_filter=scenario.filter, **kwargs)
+    names = list(labels)
+    seen = segment_cloud(ports["camera0.point_cloud_C"], ports["camera0.label_image"], ports["camera0.X_WC"], names,
+                         [label if (n == target and label is not None) else labels[n] for n in names])
     simulator = Simulator(sequencer)
     context = simulator.get_mutable_context()
-    for port, name in [("arm.state", "arm.state"), ("hand.state", "hand.state"),
-                       ("point_cloud_C", "camera0.point_cloud_C"), ("label_image", "camera0.label_image"),
-                       ("X_WC", "camera0.X_WC")]:
-        sequencer.GetInputPort(port).FixValue(context, ports[name])
+    sequencer.GetInputPort("arm.state").FixValue(context, ports["arm.state"])
+    sequencer.GetInputPort("hand.state").FixValue(context, ports["hand.state"])
+    sequencer.GetInputPort("observation").FixValue(context, seen)
     simulator.AdvanceTo(until)
     return sequencer, context
 
@@ -91,7 +94,7 @@ def test_the_generator_sees_the_other_objects_as_negative_segments(view):
 
     target = "tomato_soup_can"
     others = [labels[n] for n in labels if n != target]
-    sequencer, context = run(view, generate, target, other_labels=others)
+    sequencer, context = run(view, generate, target)
     image = ports["camera0.label_image"].data[:, :, 0].reshape(-1)
     valid = np.isfinite(ports["camera0.point_cloud_C"].xyzs().T).all(axis=1)
     expected = np.full(int(valid.sum()), -1)
@@ -101,6 +104,3 @@ def test_the_generator_sees_the_other_objects_as_negative_segments(view):
     np.testing.assert_array_equal(seen["segments"], expected)
     assert (expected <= -2).sum() > 100 and (expected == 0).sum() > 100 and (expected == -1).sum() > 100
     assert sequencer.GetOutputPort("record").Eval(context).cause == "no_grasp_on_target"
-    with pytest.raises(ValueError, match="include the target's label"):
-        PickSequencer(scene, generate, target, labels[target], scenario.robot.initial_positions,
-                      other_labels=[labels[target]])
