@@ -59,18 +59,25 @@ train: $(STAMP)
 
 # The long run towards real objects (TRAIN_REAL_CONFIG: the grasp-quality score target, forked from
 # real_mixed at step 29900), resumed from its committed folder under models/contact_graspnet/runs/: the
-# validation scenes and the first TRAIN_REAL_MIN training scenes are made (or completed) first, each annotating
-# the objects it uses; training then starts and picks up the rest of the scenes as the generator writes them.
+# validation scenes and the first TRAIN_REAL_MIN scenes of each training set are made (or completed) first,
+# each annotating the objects it uses; training then starts and picks up the rest of the scenes as the
+# generator writes them. train_mixed_b: twice the objects and the robosuite meshes (models/training_meshes),
+# for grasping/configs/real_mixed_grasp_b.yaml, which continues the grasp run from its step 30000.
 # TRAIN_REAL_CONFIG=grasping/configs/real_mixed.yaml continues the paper-target run instead.
 TRAIN_REAL_CONFIG ?= grasping/configs/real_mixed_grasp.yaml
 TRAIN_REAL_SCENES ?= 2000
 TRAIN_REAL_MIN ?= 40
 MIXED := --layout mixed --annotate-missing
+MIXED_A := --split train --objects 1200 $(MIXED) --out .cache/grasping/datasets/train_mixed
+MIXED_B := --split train --objects 2400 --meshes --seed 1 $(MIXED) --out .cache/grasping/datasets/train_mixed_b
 train-real: $(STAMP)
 	mkdir -p .cache/grasping
+	$(GEN) import-meshes models/training_meshes
 	$(GEN) scenes --split heldout --objects 150 --count 40 $(MIXED) --out .cache/grasping/datasets/heldout_mixed --workers 2
-	$(GEN) scenes --split train --objects 1200 --count $(TRAIN_REAL_MIN) $(MIXED) --out .cache/grasping/datasets/train_mixed --workers 2
-	$(GEN) scenes --split train --objects 1200 --count $(TRAIN_REAL_SCENES) $(MIXED) --out .cache/grasping/datasets/train_mixed > .cache/grasping/train_mixed_scenes.log 2>&1 & \
+	$(GEN) scenes $(MIXED_A) --count $(TRAIN_REAL_MIN) --workers 2
+	$(GEN) scenes $(MIXED_B) --count $(TRAIN_REAL_MIN) --workers 2
+	( $(GEN) scenes $(MIXED_A) --count $(TRAIN_REAL_SCENES); $(GEN) scenes $(MIXED_B) --count $(TRAIN_REAL_SCENES) ) \
+	  > .cache/grasping/train_mixed_scenes.log 2>&1 & \
 	  $(BIN)/python -m grasping.train --config $(TRAIN_REAL_CONFIG); wait
 
 # The learned re-scorer (grasping.rescore) on the shipped network's grasps; needs train-data.
