@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= out
 
-.PHONY: demo test bench install clean system-deps train-data train train-real rescorer evaluate ship fuzz
+.PHONY: demo test bench install clean system-deps train-data train train-real rescorer evaluate ship fuzz diagram
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "Python >= 3.11 is required (found %s)" % sys.version.split()[0])'
@@ -31,6 +31,10 @@ system-deps:
 
 demo: $(STAMP)
 	$(BIN)/pickplace run scenarios/demo.yaml --record $(OUT)/demo.html
+
+# README's picture of the pick diagram, drawn from the code by Graphviz (Debian: apt-get install graphviz).
+diagram: $(STAMP)
+	$(BIN)/python -m pickplace.draw_diagram --out docs/pick_diagram.png
 
 test: $(STAMP) system-deps
 	$(BIN)/python -m pytest -q

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.framework import Diagram, DiagramBuilder
 
 from pickplace.perception import PerceptionSystem
 from pickplace.planning_scene import make_planning_scene
@@ -42,7 +42,7 @@ from pickplace.scenario import (
     on_table,
 )
 from pickplace.sequencer import EMPTY_HAND_WIDTH, Cause, PickSequencer, make_grasp_generator
-from pickplace.station import make_station
+from pickplace.station import Station, make_station
 
 log = logging.getLogger(__name__)
 
@@ -148,23 +148,18 @@ class AttemptResult:
         return dict(self.__dict__)
 
 
-def run_attempt(scenario: Scenario, scene_name: str, poses: dict[str, list[float]], target: str, attempt: int,
-                generate, seed: int, max_time: float = 60.0, meshcat=None, start_time: float = 0.0) -> AttemptResult:
-    """Simulates one attempt on `target` with the objects at `poses`, from simulated time `start_time`
-    (a multiple of 1 s: attempts recorded one after the other into one Meshcat animation)."""
-    t_wall = time.perf_counter()
-    scene = scene_with_poses(scenario, poses)
-    if meshcat is not None:  # keep what earlier attempts showed (e.g. objects in the bin)
-        scene.visualization.delete_on_initialization_event = False
-    station = make_station(scene, meshcat=meshcat, time_origin=start_time)
-    planning = make_planning_scene(scene)
+def make_pick_diagram(scene: Scenario, target: str, generate, seed: int = 0, meshcat=None, time_origin: float = 0.0,
+                      observer=None) -> tuple[Diagram, Station, PickSequencer]:
+    """One attempt's diagram: the station (plant, scene graph, cameras, controllers) -> perception (the first
+    camera's segmented cloud) -> the pick sequencer (generate, filter, plan, execute) -> the station's arm and
+    hand commands. ``generate``: see make_grasp_generator; ``observer``: see PickSequencer."""
+    station = make_station(scene, meshcat=meshcat, time_origin=time_origin)
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)
     perception = builder.AddNamedSystem("perception", PerceptionSystem.for_station(station))
-    observer = make_observer(meshcat, scene.reasoning, f"{scene_name}_{target}_{attempt}")
     sequencer = builder.AddNamedSystem("sequencer", PickSequencer(
-        planning, generate, target, scene.robot.initial_positions, scene.planner, seed=seed, observer=observer,
-        grasp_filter=scene.filter))
+        make_planning_scene(scene), generate, target, scene.robot.initial_positions, scene.planner, seed=seed,
+        observer=observer, grasp_filter=scene.filter))
     d = station.diagram
     camera = station.camera_names[0]
     for port in ("point_cloud_C", "label_image", "X_WC"):
@@ -175,6 +170,21 @@ def run_attempt(scenario: Scenario, scene_name: str, poses: dict[str, list[float
     builder.Connect(sequencer.GetOutputPort("arm.desired_state"), d.GetInputPort("arm.desired_state"))
     builder.Connect(sequencer.GetOutputPort("hand.width"), d.GetInputPort("hand.width"))
     diagram = builder.Build()
+    diagram.set_name("pick")
+    return diagram, station, sequencer
+
+
+def run_attempt(scenario: Scenario, scene_name: str, poses: dict[str, list[float]], target: str, attempt: int,
+                generate, seed: int, max_time: float = 60.0, meshcat=None, start_time: float = 0.0) -> AttemptResult:
+    """Simulates one attempt on `target` with the objects at `poses`, from simulated time `start_time`
+    (a multiple of 1 s: attempts recorded one after the other into one Meshcat animation)."""
+    t_wall = time.perf_counter()
+    scene = scene_with_poses(scenario, poses)
+    if meshcat is not None:  # keep what earlier attempts showed (e.g. objects in the bin)
+        scene.visualization.delete_on_initialization_event = False
+    observer = make_observer(meshcat, scene.reasoning, f"{scene_name}_{target}_{attempt}")
+    diagram, station, sequencer = make_pick_diagram(scene, target, generate, seed, meshcat=meshcat,
+                                                    time_origin=start_time, observer=observer)
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     plant = station.plant

@@ -278,3 +278,14 @@ def test_browser_builds_the_chosen_grasp_where_it_was_executed(smoke_run, chromi
         # the outline's first segment starts at the hand's base: the executed grasp's position X_WG
         np.testing.assert_allclose(chosen["vertices"][:3], np.asarray(r["record"]["grasp"]["X_WG"])[:3, 3],
                                    atol=1e-4)
+
+
+def test_the_pick_diagram_wires_station_perception_and_sequencer(repo):
+    """What README's picture shows (pickplace.draw_diagram): the three systems and the ports between them."""
+    from pickplace.draw_diagram import graphviz
+
+    source = graphviz(repo / "scenarios" / "smoke.yaml")
+    for name in ("name=station", "name=perception", "name=sequencer", "observation", "camera0.point_cloud_C",
+                 "arm.desired_state", "hand.width"):
+        assert name in source, name
+    assert (repo / "docs" / "pick_diagram.png").stat().st_size > 10_000
