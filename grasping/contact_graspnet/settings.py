@@ -4,8 +4,8 @@ evaluation and the service override single fields. No torch here: a scenario fil
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
-import math
 import typing
 
 from grasping.ranges import Range, check_ranges
@@ -66,10 +66,8 @@ class InferenceConfig:
                 raise ValueError(f"{f.name}: expected an integer, got {value!r}")
             if kind is str and not isinstance(value, str):
                 raise ValueError(f"{f.name}: expected a string, got {value!r}")
-            if kind is float and not (value is None and f.name in _OPTIONAL) and (
-                    isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value)):
-                raise ValueError(f"{f.name}: expected a finite number{' or null' * (f.name in _OPTIONAL)}, "
-                                 f"got {value!r}")
+            if kind is float and value is None and f.name not in _OPTIONAL:  # numbers: check_ranges below
+                raise ValueError(f"{f.name}: expected a finite number, got None")
         if not isinstance(self.region_edge, (list, tuple)) or len(self.region_edge) != 2:
             raise ValueError(f"region_edge: expected [min, max] in m, got {self.region_edge!r}")
         self.region_edge = [float(x) if isinstance(x, (int, float)) and not isinstance(x, bool) else x
@@ -116,8 +114,7 @@ _KINDS = {name: float if name in _OPTIONAL else hint if hint in (bool, int, floa
 
 InferenceOverrides = dataclasses.make_dataclass(
     "InferenceOverrides",
-    [(name, typing.Optional[hint], dataclasses.field(default=None))
-     for name, hint in typing.get_type_hints(InferenceConfig).items() if name != "RANGES"],
+    [(name, typing.Optional[hint], dataclasses.field(default=None)) for name, hint in _HINTS.items()],
     namespace={"RANGES": InferenceConfig.RANGES,
                "given": lambda self: {k: v for k, v in dataclasses.asdict(self).items() if v is not None},
                "__doc__": "InferenceConfig's fields, each None (= the checkpoint's setting) unless given: what a "
@@ -136,11 +133,7 @@ def add_inference_arguments(parser) -> None:
     each unset by default (= the checkpoint's setting); :func:`inference_arguments` collects those given."""
     group = parser.add_argument_group("Contact-GraspNet inference settings (default: the checkpoint's; "
                                       "grasping.contact_graspnet.settings.InferenceConfig)")
-    import argparse
-
-    for name, hint in typing.get_type_hints(InferenceConfig).items():
-        if name == "RANGES":
-            continue
+    for name, hint in _HINTS.items():
         flag, dest = "--" + name.replace("_", "-"), f"inference_{name}"
         if hint is bool:
             group.add_argument(flag, dest=dest, action=argparse.BooleanOptionalAction, default=None)
