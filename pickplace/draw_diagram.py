@@ -14,7 +14,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from grasping.types import GraspSet
+from grasping.antipodal import AntipodalGenerator
 from pickplace.experiment import make_pick_diagram
 from pickplace.scenario import load_scenario
 
@@ -22,11 +22,11 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def graphviz(scenario_path: Path) -> str:
-    """The Graphviz source of the pick diagram of the scenario's first target (a generator that is never
-    called: drawing builds the diagram, it runs nothing)."""
+    """The Graphviz source of the pick diagram of the scenario's first target (drawing builds the diagram, it
+    runs nothing: the antipodal generator in it is never called)."""
     scenario = load_scenario(scenario_path)
     target = scenario.targets[0] if scenario.targets else scenario.objects[0].name
-    diagram, _, _ = make_pick_diagram(scenario, target, lambda *a, **k: GraspSet.empty("C"))
+    diagram, _, _ = make_pick_diagram(scenario, target, AntipodalGenerator())
     return diagram.GetGraphvizString(max_depth=1)
 
 

@@ -27,7 +27,10 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
+from grasping.system import GraspGeneratorSystem
+from pickplace.feasibility import GraspFilterSystem
 from pickplace.perception import PerceptionSystem
+from pickplace.planner import PickPlannerSystem
 from pickplace.planning_scene import make_planning_scene
 from pickplace.reasoning import make_observer
 from pickplace.scenario import (
@@ -46,6 +49,7 @@ from pickplace.station import Station, make_station
 
 log = logging.getLogger(__name__)
 
+MAX_PLANS = 5  # feasible grasps searched for and planned for per attempt, best first
 DISPLACED = 0.02  # [m] another object moved more than this: the attempt disturbed the scene
 
 
@@ -148,34 +152,49 @@ class AttemptResult:
         return dict(self.__dict__)
 
 
-def make_pick_diagram(scene: Scenario, target: str, generate, seed: int = 0, meshcat=None, time_origin: float = 0.0,
+def make_pick_diagram(scene: Scenario, target: str, generator, seed: int = 0, meshcat=None, time_origin: float = 0.0,
                       observer=None) -> tuple[Diagram, Station, PickSequencer]:
     """One attempt's diagram: the station (plant, scene graph, cameras, controllers) -> perception (the first
-    camera's segmented cloud) -> the pick sequencer (generate, filter, plan, execute) -> the station's arm and
-    hand commands. ``generate``: see make_grasp_generator; ``observer``: see PickSequencer."""
+    camera's segmented cloud, `target` as segment 0) -> grasp generator (``generator.predict``, see
+    make_grasp_generator, with ``seed``) -> grasp filter -> planner -> the pick sequencer (the state machine)
+    -> the station's arm and hand commands. ``observer``: see PickSequencer."""
     station = make_station(scene, meshcat=meshcat, time_origin=time_origin)
+    planning = make_planning_scene(scene)
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)
-    perception = builder.AddNamedSystem("perception", PerceptionSystem.for_station(station))
+    perception = builder.AddNamedSystem("perception", PerceptionSystem.for_station(station, target))
+    grasps = builder.AddNamedSystem("grasp_generator", GraspGeneratorSystem(generator, seed=seed))
+    grasp_filter = builder.AddNamedSystem("grasp_filter", GraspFilterSystem(planning, scene.filter, MAX_PLANS))
+    planner = builder.AddNamedSystem("planner", PickPlannerSystem(planning, scene.planner, MAX_PLANS))
     sequencer = builder.AddNamedSystem("sequencer", PickSequencer(
-        make_planning_scene(scene), generate, target, scene.robot.initial_positions, scene.planner, seed=seed,
-        observer=observer, grasp_filter=scene.filter))
+        planning, target, scene.robot.initial_positions, scene.planner, observer=observer))
     d = station.diagram
     camera = station.camera_names[0]
+
+    def connect(source, port, *sinks, as_port=None):
+        for sink in sinks:
+            builder.Connect(source.GetOutputPort(port), sink.GetInputPort(as_port or port))
+
     for port in ("point_cloud_C", "label_image", "X_WC"):
         builder.Connect(d.GetOutputPort(f"{camera}.{port}"), perception.GetInputPort(port))
-    builder.Connect(perception.GetOutputPort("observation"), sequencer.GetInputPort("observation"))
-    builder.Connect(d.GetOutputPort("arm.state"), sequencer.GetInputPort("arm.state"))
-    builder.Connect(d.GetOutputPort("hand.state"), sequencer.GetInputPort("hand.state"))
-    builder.Connect(sequencer.GetOutputPort("arm.desired_state"), d.GetInputPort("arm.desired_state"))
-    builder.Connect(sequencer.GetOutputPort("hand.width"), d.GetInputPort("hand.width"))
+    connect(perception, "point_cloud", grasps, grasp_filter)
+    connect(perception, "X_WC", grasps, grasp_filter)
+    connect(perception, "segments", grasps, grasp_filter, sequencer)
+    connect(perception, "observation", sequencer)
+    connect(grasps, "grasps_W", grasp_filter, sequencer)
+    connect(grasp_filter, "feasible", planner, sequencer)
+    connect(planner, "plan", sequencer)
+    connect(d, "arm.state", grasp_filter, planner, sequencer)
+    connect(d, "hand.state", sequencer)
+    connect(sequencer, "arm.desired_state", d)
+    connect(sequencer, "hand.width", d)
     diagram = builder.Build()
     diagram.set_name("pick")
     return diagram, station, sequencer
 
 
 def run_attempt(scenario: Scenario, scene_name: str, poses: dict[str, list[float]], target: str, attempt: int,
-                generate, seed: int, max_time: float = 60.0, meshcat=None, start_time: float = 0.0) -> AttemptResult:
+                generator, seed: int, max_time: float = 60.0, meshcat=None, start_time: float = 0.0) -> AttemptResult:
     """Simulates one attempt on `target` with the objects at `poses`, from simulated time `start_time`
     (a multiple of 1 s: attempts recorded one after the other into one Meshcat animation)."""
     t_wall = time.perf_counter()
@@ -183,7 +202,7 @@ def run_attempt(scenario: Scenario, scene_name: str, poses: dict[str, list[float
     if meshcat is not None:  # keep what earlier attempts showed (e.g. objects in the bin)
         scene.visualization.delete_on_initialization_event = False
     observer = make_observer(meshcat, scene.reasoning, f"{scene_name}_{target}_{attempt}")
-    diagram, station, sequencer = make_pick_diagram(scene, target, generate, seed, meshcat=meshcat,
+    diagram, station, sequencer = make_pick_diagram(scene, target, generator, seed, meshcat=meshcat,
                                                     time_origin=start_time, observer=observer)
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
@@ -271,7 +290,7 @@ def run_scene(scene_path: Path, scene_index: int, generator: str, config: Experi
     scene_name = scene_path.stem
     drop_torn_tail(results)
     done = [r for r in read_results(results) if r["scene"] == scene_name]
-    generate = None
+    grasp_generator = None
     clock = 0.0  # simulated time at which the next attempt starts (attempts follow each other when recording)
     if record_dir is not None:
         if meshcat is None:
@@ -290,10 +309,10 @@ def run_scene(scene_path: Path, scene_index: int, generator: str, config: Experi
                 continue
             if target not in poses:
                 break  # knocked off the table earlier: nothing left to pick
-            if generate is None:
-                generate = make_grasp_generator(scenario.grasp_generator, generator)
+            if grasp_generator is None:
+                grasp_generator = make_grasp_generator(scenario.grasp_generator, generator)
             seed = attempt_seed(config.seed, scene_index, target_index, attempt)
-            result = run_attempt(scenario, scene_name, poses, target, attempt, generate, seed,
+            result = run_attempt(scenario, scene_name, poses, target, attempt, grasp_generator, seed,
                                  config.max_attempt_time, meshcat=meshcat, start_time=clock)
             if meshcat is not None:
                 clock += float(np.ceil(result.sim_time)) + 1.0

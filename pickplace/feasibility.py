@@ -31,15 +31,19 @@ cloud as (3, N) / (N, 3) numpy or a Drake PointCloud, optional per-point segment
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections import Counter
 from dataclasses import dataclass, field
 from enum import Enum
 
 import numpy as np
+from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.inverse_kinematics import InverseKinematics
+from pydrake.perception import PointCloud
 from pydrake.solvers import SnoptSolver, SolverOptions
+from pydrake.systems.framework import LeafSystem
 from scipy.spatial import cKDTree
 
 from grasping.gripper import BASELINE_DEPTH, MAX_OPENING, hand_boxes
@@ -539,3 +543,73 @@ def _ik_checks(c: GraspCandidate, scene: PlanningScene, cloud: SceneCloud, confi
             worst = reason
             c.detail = detail
     return worst, n_ik
+
+
+LIFT_CLEARANCE = 0.03  # [m] between the lifted target's bottom and the highest other observed object
+MAX_LIFT = 0.35  # [m]
+
+
+def lift_for_scene(cloud_W: SceneCloud, scene: PlanningScene, config: FilterConfig) -> FilterConfig:
+    """``config`` with the lift that carries the target's bottom LIFT_CLEARANCE above the highest observed
+    other object (segment != 0), within [config.lift_height, MAX_LIFT], so that the transport starts clear
+    of the clutter."""
+    others = cloud_W.points_W[cloud_W.segments != 0] if cloud_W.segments is not None else cloud_W.points_W
+    top = others[:, 2].max() - scene.table_top_z if len(others) else 0.0
+    lift = float(np.clip(top + LIFT_CLEARANCE, config.lift_height, MAX_LIFT))
+    return dataclasses.replace(config, lift_height=lift)
+
+
+@dataclass
+class FilterOutput:
+    """What GraspFilterSystem decided for one view, in W."""
+    grasps_W: GraspSet  # the generator's grasps on the target (segment 0): the filter's input
+    cloud_W: SceneCloud  # the observed cloud without the static scene and the robot; segment 0 = target, -1 rest
+    config: FilterConfig  # the settings used (the lift height set for this scene)
+    result: FilterResult | None  # None when there was no grasp on the target
+
+    @classmethod
+    def empty(cls) -> FilterOutput:
+        return cls(GraspSet.empty("W"), SceneCloud(np.zeros((0, 3)), None, cKDTree(np.zeros((0, 3)))),
+                   FilterConfig(), None)
+
+
+class GraspFilterSystem(LeafSystem):
+    """The feasibility filter as a Drake system, evaluated when read: the target's grasps, the observed
+    cloud and the arm's state -> the ranked feasible grasps (filter_grasps).
+
+    Ports: inputs ``grasps_W`` (GraspSet in W, e.g. grasping.system.GraspGeneratorSystem's), ``point_cloud``
+    (PointCloud in the camera frame C), ``segments`` (np.ndarray (N,) per point: 0 the target, anything else
+    not; pickplace.perception.target_segments), ``X_WC`` (RigidTransform), ``arm.state`` (14: q [rad], v);
+    output ``feasible`` (FilterOutput). Only grasps on segment 0 are filtered; the lift height is set per
+    view (lift_for_scene); at most ``max_feasible`` feasible grasps are searched for."""
+
+    def __init__(self, scene: PlanningScene, config: FilterConfig | None = None, max_feasible: int = 5):
+        super().__init__()
+        self._scene, self._config, self._max_feasible = scene, config or FilterConfig(), max_feasible
+        self.DeclareAbstractInputPort("grasps_W", AbstractValue.Make(GraspSet.empty("W")))
+        self.DeclareAbstractInputPort("point_cloud", AbstractValue.Make(PointCloud()))
+        self.DeclareAbstractInputPort("segments", AbstractValue.Make(np.zeros(0, np.int64)))
+        self.DeclareAbstractInputPort("X_WC", AbstractValue.Make(RigidTransform()))
+        self.DeclareVectorInputPort("arm.state", 14)
+        self.DeclareAbstractOutputPort("feasible", lambda: AbstractValue.Make(FilterOutput.empty()), self._calc)
+
+    def _calc(self, context, output) -> None:
+        grasps: GraspSet = self.GetInputPort("grasps_W").Eval(context)
+        if grasps.frame != "W":
+            raise ValueError(f"GraspFilterSystem: 'grasps_W' must be in frame 'W', got {grasps.frame!r}")
+        grasps = grasps.select(grasps.segment_ids == 0)
+        points_C = np.asarray(self.GetInputPort("point_cloud").Eval(context).xyzs(), dtype=np.float64)
+        segments = np.asarray(self.GetInputPort("segments").Eval(context))
+        if segments.shape != (points_C.shape[1],):
+            raise ValueError(f"GraspFilterSystem: 'segments' has shape {segments.shape}, the point cloud has "
+                             f"{points_C.shape[1]} points")
+        X_WC: RigidTransform = self.GetInputPort("X_WC").Eval(context)
+        q = self.GetInputPort("arm.state").Eval(context)[:7]
+        cloud_W = SceneCloud.make(X_WC.multiply(points_C).T, self._scene, segments=np.where(segments == 0, 0, -1),
+                                  q_robot=q)
+        config = lift_for_scene(cloud_W, self._scene, self._config)
+        result = None
+        if len(grasps):
+            result = filter_grasps(self._scene, grasps, q, scene_cloud=cloud_W, config=config,
+                                   max_feasible=self._max_feasible)
+        output.set_value(FilterOutput(grasps, cloud_W, config, result))

@@ -65,33 +65,72 @@ def segment_cloud(cloud: PointCloud, label_image: ImageLabel16I, X_WC: RigidTran
                        segment_names=list(names), X_WC=RigidTransform(X_WC))
 
 
+def target_segments(observation: Observation, target: str | None) -> np.ndarray:
+    """(N,) segment ids for a grasp generator: ``target``'s points 0, every other object's points -2, -3, ...
+    (in segment order: objects not to grasp), the rest -1; without a target each object its own id >= 0."""
+    if target is None:
+        return observation.segments.copy()
+    out = np.full(len(observation.segments), NO_SEGMENT, dtype=np.int64)
+    others = (i for i, name in enumerate(observation.segment_names) if name != target)
+    for k, other in enumerate(others):
+        out[observation.segments == other] = -2 - k
+    if target in observation.segment_names:
+        out[observation.segments == observation.segment_id(target)] = 0
+    return out
+
+
 class PerceptionSystem(LeafSystem):
-    """A camera's cloud and label image -> the segmented cloud (Observation), evaluated when read.
+    """A camera's cloud and label image -> the segmented cloud, evaluated when read.
 
     Ports: inputs ``point_cloud_C`` (PointCloud), ``label_image`` (ImageLabel16I), ``X_WC`` (RigidTransform);
-    output ``observation`` (Observation). ``names``: the objects, in segment order; ``labels``: their label
-    values in the image (the station labels each body with its body index: :func:`object_labels`)."""
+    outputs ``observation`` (Observation), and for a grasp generator (grasping.system.GraspGeneratorSystem)
+    ``point_cloud`` (PointCloud in C of the observation's points, invalid pixels dropped), ``segments``
+    (np.ndarray (N,) of :func:`target_segments` for ``target``) and ``X_WC``. ``names``: the objects, in
+    segment order; ``labels``: their label values in the image (the station labels each body with its body
+    index: :func:`object_labels`); ``target``: the object to grasp (None: every object)."""
 
-    def __init__(self, names: list[str], labels: list[int]):
+    def __init__(self, names: list[str], labels: list[int], target: str | None = None):
         super().__init__()
         if len(names) != len(labels) or len(set(labels)) != len(labels):
             raise ValueError(f"need one distinct label per object, got names {names} and labels {labels}")
-        self._names, self._labels = list(names), [int(v) for v in labels]
+        if target is not None and target not in names:
+            raise ValueError(f"target {target!r} is not one of the objects {names}")
+        self._names, self._labels, self._target = list(names), [int(v) for v in labels], target
         self.DeclareAbstractInputPort("point_cloud_C", AbstractValue.Make(PointCloud()))
         self.DeclareAbstractInputPort("label_image", AbstractValue.Make(ImageLabel16I()))
         self.DeclareAbstractInputPort("X_WC", AbstractValue.Make(RigidTransform()))
         empty = Observation(np.zeros((0, 3)), np.zeros((0, 3), np.uint8), np.zeros(0, np.int64), self._names,
                             RigidTransform())
-        self.DeclareAbstractOutputPort("observation", lambda: AbstractValue.Make(empty), self._calc)
+        observation = self.DeclareAbstractOutputPort("observation", lambda: AbstractValue.Make(empty), self._calc)
+        after = {observation.cache_entry().ticket()}
+        self.DeclareAbstractOutputPort("point_cloud", lambda: AbstractValue.Make(PointCloud()), self._calc_cloud,
+                                       prerequisites_of_calc=after)
+        self.DeclareAbstractOutputPort("segments", lambda: AbstractValue.Make(np.zeros(0, np.int64)),
+                                       self._calc_segments, prerequisites_of_calc=after)
+        self.DeclareAbstractOutputPort("X_WC", lambda: AbstractValue.Make(RigidTransform()),
+                                       lambda context, output: output.set_value(self._seen(context).X_WC),
+                                       prerequisites_of_calc=after)
 
     @classmethod
-    def for_station(cls, station: Station) -> PerceptionSystem:
+    def for_station(cls, station: Station, target: str | None = None) -> PerceptionSystem:
         names = list(station.objects)
-        return cls(names, [int(station.object_body(name).index()) for name in names])
+        return cls(names, [int(station.object_body(name).index()) for name in names], target)
+
+    def _seen(self, context) -> Observation:
+        return self.GetOutputPort("observation").Eval(context)
 
     def _calc(self, context, output) -> None:
         output.set_value(segment_cloud(self.get_input_port(0).Eval(context), self.get_input_port(1).Eval(context),
                                        self.get_input_port(2).Eval(context), self._names, self._labels))
+
+    def _calc_cloud(self, context, output) -> None:
+        points_C = self._seen(context).points_C
+        cloud = PointCloud(len(points_C))
+        cloud.mutable_xyzs()[:] = points_C.T  # float32: the camera's own values
+        output.set_value(cloud)
+
+    def _calc_segments(self, context, output) -> None:
+        output.set_value(target_segments(self._seen(context), self._target))
 
 
 def observe(station: Station, context: Context, camera: str | None = None) -> Observation:

@@ -45,14 +45,16 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from pydrake.common.value import AbstractValue
 from pydrake.math import BsplineBasis, RigidTransform, RotationMatrix
 from pydrake.multibody.inverse_kinematics import MinimumDistanceLowerBoundConstraint
 from pydrake.planning import KinematicTrajectoryOptimization
 from pydrake.solvers import SnoptSolver, SolverOptions
+from pydrake.systems.framework import LeafSystem
 from pydrake.trajectories import BsplineTrajectory, CompositeTrajectory, PiecewisePolynomial
 
-from pickplace.feasibility import GraspCandidate, solve_ik
-from pickplace.planning_scene import PlanningScene
+from pickplace.feasibility import FilterOutput, GraspCandidate, solve_ik
+from pickplace.planning_scene import PlanningScene, segment_columns
 from pickplace.scenario import PlannerConfig
 
 LIMIT_TOLERANCE = 1e-6  # relative slack when validating velocity / acceleration limits
@@ -757,3 +759,53 @@ def plan_pick(scene: PlanningScene, q_current, grasp: GraspCandidate, config: Pl
         return done(True, "ok", traj, q_drop)
     finally:
         clear()
+
+
+@dataclass
+class PlannerOutput:
+    """What PickPlannerSystem planned: the first feasible grasp (in rank order) with a whole pick plan."""
+    candidate: GraspCandidate | None = None  # the grasp planned for; None when no plan was found
+    plan: PickPlan | None = None  # its plan (None: nothing to plan for)
+    tried: int = 0  # grasps planned for
+    failures: list[str] = field(default_factory=list)  # PickPlan.reason of each failed one, in order
+
+    @property
+    def success(self) -> bool:
+        return self.plan is not None and self.plan.success
+
+
+class PickPlannerSystem(LeafSystem):
+    """The pick planner as a Drake system, evaluated when read: plan_pick for the filter's feasible grasps
+    in rank order, at most ``max_plans`` of them, until one succeeds.
+
+    Ports: inputs ``feasible`` (pickplace.feasibility.FilterOutput: the ranked grasps and the observed cloud
+    in W, segment 0 the target) and ``arm.state`` (14: q [rad], v); output ``plan`` (PlannerOutput). The
+    observed objects are obstacles of the free motions (segment_columns of the cloud; the target's columns
+    leave with it) and the target's observed points size the held box (held_object_box)."""
+
+    def __init__(self, scene: PlanningScene, config: PlannerConfig | None = None, max_plans: int = 5):
+        super().__init__()
+        self._scene, self._config, self._max_plans = scene, config or PlannerConfig(), max_plans
+        self.DeclareAbstractInputPort("feasible", AbstractValue.Make(FilterOutput.empty()))
+        self.DeclareVectorInputPort("arm.state", 14)
+        self.DeclareAbstractOutputPort("plan", lambda: AbstractValue.Make(PlannerOutput()), self._calc)
+
+    def _calc(self, context, output) -> None:
+        found: FilterOutput = self.GetInputPort("feasible").Eval(context)
+        q = self.GetInputPort("arm.state").Eval(context)[:7]
+        out = PlannerOutput()
+        feasible = found.result.feasible if found.result is not None else []
+        if feasible:
+            cloud = found.cloud_W
+            columns = segment_columns(cloud.points_W, cloud.segments, floor_z=self._scene.table_top_z)
+            target_points = cloud.points_W[cloud.segments == 0]
+            for candidate in feasible[:self._max_plans]:
+                out.tried += 1
+                plan = plan_pick(self._scene, q, candidate, self._config, cloud_obstacles=columns,
+                                 held_box=held_object_box(target_points, candidate.X_WG))
+                out.plan = plan
+                if plan.success:
+                    out.candidate = candidate
+                    break
+                out.failures.append(plan.reason)
+        output.set_value(out)

@@ -63,14 +63,15 @@ def _scene_task(task):
     logging.getLogger("drake").setLevel(logging.WARNING)
     scenario = load_scenario(scene_path)
     done = {r["target"] for r in read_results(out_file)}
-    generate = None
+    grasp_generator = None
     for state in states:
         if state["target"] in done:
             continue
-        if generate is None:
-            generate = make_grasp_generator(scenario.grasp_generator, generator)
+        if grasp_generator is None:
+            grasp_generator = make_grasp_generator(scenario.grasp_generator, generator)
         poses = state["poses"] if state["poses"] is not None else initial_poses(scenario)
-        result = run_attempt(scenario, state["scene"], poses, state["target"], 1, generate, state["seed"], max_time)
+        result = run_attempt(scenario, state["scene"], poses, state["target"], 1, grasp_generator, state["seed"],
+                             max_time)
         row = result.to_json()
         row.update(recorded=state["recorded"], generator=generator, commit=commit,
                    reference_commit=reference_commit)

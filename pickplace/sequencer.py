@@ -1,17 +1,19 @@
-"""The pick sequencer: a Drake system (state machine) that drives one pick attempt.
+"""The pick sequencer: a Drake system that is only the state machine of one pick attempt.
 
-perceive (render the camera, segment the target from the label image) -> generate grasps
--> filter (pickplace.feasibility) -> plan (pickplace.planner.plan_pick) -> approach
--> close the hand -> lift and transport to the bin -> release -> return home -> done.
+perceive -> approach -> close the hand -> lift and transport to the bin -> release -> return home -> done.
 
-Planning runs inside the PERCEIVE update, so it takes wall time but no simulated time.
-The outcome of the attempt (`AttemptRecord`) says where it stopped; whether the object
-ended in the bin is judged by the experiment runner from the plant state.
+At PERCEIVE it reads, in turn, the stages wired to its inputs (each a system that computes when read, see
+pickplace.experiment.make_pick_diagram): the target's segments (PerceptionSystem), the generated grasps
+(grasping.system.GraspGeneratorSystem), the feasible ones (pickplace.feasibility.GraspFilterSystem) and the
+plan (pickplace.planner.PickPlannerSystem), stopping at the first stage that gives nothing; so perceiving and
+planning take wall time but no simulated time, and each stage's wall time is recorded. The outcome of the
+attempt (`AttemptRecord`) says where it stopped; whether the object ended in the bin is judged by the
+experiment runner from the plant state.
 
-Ports: inputs `arm.state` (14), `hand.state` (2), `observation` (pickplace.perception.Observation: the
-camera's segmented cloud, from PerceptionSystem); outputs `arm.desired_state`
-(14) and `hand.width` (1), which connect to the station's ports of the same names,
-and `record` (AttemptRecord).
+Ports: inputs `arm.state` (14), `hand.state` (2), `observation` (pickplace.perception.Observation, for the
+observer), `segments` (np.ndarray: the target's points 0), `grasps_W` (GraspSet in W), `feasible`
+(FilterOutput), `plan` (PlannerOutput); outputs `arm.desired_state` (14) and `hand.width` (1), which connect
+to the station's ports of the same names, and `record` (AttemptRecord).
 """
 from __future__ import annotations
 
@@ -27,22 +29,19 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from grasping.cloud import up_in_camera
 from grasping.types import GraspSet
-from pickplace.feasibility import SceneCloud, filter_grasps
+from pickplace.feasibility import FilterOutput
 from pickplace.perception import Observation
-from pickplace.planner import concatenate, held_object_box, plan_joint_motion, plan_pick
-from pickplace.planning_scene import PlanningScene, segment_columns
+from pickplace.planner import PlannerOutput, concatenate, plan_joint_motion
+from pickplace.planning_scene import PlanningScene
 from pickplace.reasoning import Decision
-from pickplace.scenario import FilterConfig, GraspGeneratorConfig, PlannerConfig, check_generator_name
+from pickplace.scenario import GraspGeneratorConfig, PlannerConfig, check_generator_name
 
 OPEN_WIDTH = 0.08  # [m]
 CLOSE_TIME = 1.0  # [s] of simulated time given to the fingers to close
 RELEASE_TIME = 0.6  # [s] to open the hand over the bin
 EMPTY_HAND_WIDTH = 0.004  # [m] fingers closer than this hold nothing
 SETTLE_TIME = 0.05  # [s] before perceiving
-LIFT_CLEARANCE = 0.03  # [m] between the lifted target's bottom and the highest other object
-MAX_LIFT = 0.35  # [m]
 
 
 class Mode(enum.IntEnum):
@@ -101,20 +100,19 @@ class _State:
 
 
 def make_grasp_generator(config: GraspGeneratorConfig, kind: str | None = None):
-    """`generate(points_C, segments, seed, up_C) -> GraspSet` for `kind` (default config.kind):
-    contact_graspnet (the shipped or configured checkpoint), antipodal, or ``module:Name``: ``Name()``
-    from the importable ``module`` (no arguments; it must have a ``predict`` method)."""
+    """A generator with ``predict(points_C, segments, seed=, up_C=) -> GraspSet`` for `kind` (default
+    config.kind): contact_graspnet (the shipped or configured checkpoint), antipodal, or ``module:Name``:
+    ``Name()`` from the importable ``module`` (no arguments; it must have a ``predict`` method)."""
     kind = check_generator_name(kind or config.kind)
     if kind == "antipodal":
         from grasping.antipodal import AntipodalGenerator
-        return AntipodalGenerator(max_grasps=config.max_grasps).predict
+        return AntipodalGenerator(max_grasps=config.max_grasps)
     if kind == "contact_graspnet":
         from grasping.contact_graspnet.inference import ContactGraspNetGenerator
         from grasping.rescore import GraspRescorer
         rescorer = GraspRescorer.from_checkpoint(config.rescorer or None) if config.rescore else None
-        network = ContactGraspNetGenerator.from_checkpoint(config.checkpoint or None, rescorer=rescorer,
-                                                           **config.inference.given())
-        return network.predict
+        return ContactGraspNetGenerator.from_checkpoint(config.checkpoint or None, rescorer=rescorer,
+                                                        **config.inference.given())
     module_name, name = kind.split(":")
     try:
         factory = getattr(importlib.import_module(module_name), name)
@@ -127,34 +125,31 @@ def make_grasp_generator(config: GraspGeneratorConfig, kind: str | None = None):
     if not callable(getattr(generator, "predict", None)):
         raise ValueError(f"grasp generator {kind!r}: {name}() returned a {type(generator).__name__} without a "
                          "predict(points_C, segments, seed, up_C) method")
-    return generator.predict
+    return generator
 
 
 class PickSequencer(LeafSystem):
-    """Drives one pick of `target` (label value `target_label` in the camera's label image)."""
+    """Drives one pick of `target` from the stages wired to its inputs (see the module docstring)."""
 
-    def __init__(self, scene: PlanningScene, generate, target: str, q_home,
-                 planner: PlannerConfig | None = None, seed: int = 0, max_plans: int = 5,
+    def __init__(self, scene: PlanningScene, target: str, q_home, planner: PlannerConfig | None = None,
                  period: float = 0.01, min_visible_points: int = 30,
-                 observer: Callable[[Decision], None] | None = None, grasp_filter: FilterConfig | None = None):
-        """`generate(points_C, segments=, seed=, up_C=) -> GraspSet` (see make_grasp_generator) is called
-        with the observation's points: the target's get segment 0, those of the other objects -2, -3, ... (in
-        the observation's segment order; objects not to grasp: Contact-GraspNet's cloud check counts the
-        space hidden behind them as occupied), the rest (table, bin, robot) -1; up_C is world +z in the
-        camera frame. `observer`: called
-        with the attempt's Decision (pickplace.reasoning) once it has perceived and planned or given up;
-        None: no Decision is made."""
+                 observer: Callable[[Decision], None] | None = None):
+        """`scene`, `planner`: for the motion home after the attempt. `observer`: called with the attempt's
+        Decision (pickplace.reasoning) once it has perceived and planned or given up; None: no Decision is
+        made (and the observation is not read for it)."""
         super().__init__()
-        self._scene, self._generate, self._planner = scene, generate, planner or PlannerConfig()
-        self._filter = grasp_filter or FilterConfig()
+        self._scene, self._planner = scene, planner or PlannerConfig()
         self._target, self._q_home = target, np.asarray(q_home, float)
-        self._seed, self._max_plans = seed, max_plans
         self._min_visible = min_visible_points
         self._observer = observer
         self.DeclareVectorInputPort("arm.state", 14)
         self.DeclareVectorInputPort("hand.state", 2)
         self.DeclareAbstractInputPort("observation", AbstractValue.Make(
             Observation(np.zeros((0, 3)), np.zeros((0, 3), np.uint8), np.zeros(0, np.int64), [], RigidTransform())))
+        self.DeclareAbstractInputPort("segments", AbstractValue.Make(np.zeros(0, np.int64)))
+        self.DeclareAbstractInputPort("grasps_W", AbstractValue.Make(GraspSet.empty("W")))
+        self.DeclareAbstractInputPort("feasible", AbstractValue.Make(FilterOutput.empty()))
+        self.DeclareAbstractInputPort("plan", AbstractValue.Make(PlannerOutput()))
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(_State(record=AttemptRecord(target))))
         deps = {self.time_ticket(), self.abstract_state_ticket(self._state_index)}
         self.DeclareVectorOutputPort("arm.desired_state", 14, self._calc_arm, prerequisites_of_calc=deps)
@@ -248,86 +243,60 @@ class PickSequencer(LeafSystem):
         s.q_hold = q.copy()
         self._enter(s, Mode.DONE, t)
 
-    def _filter_for(self, cloud_W: SceneCloud) -> FilterConfig:
-        """The filter settings for this scene: the lift carries the target's bottom 3 cm above the
-        highest observed other object, so that the transport starts clear of the clutter."""
-        others = cloud_W.points_W[cloud_W.segments != 0] if cloud_W.segments is not None else cloud_W.points_W
-        top = others[:, 2].max() - self._scene.table_top_z if len(others) else 0.0
-        lift = float(np.clip(top + LIFT_CLEARANCE, self._filter.lift_height, MAX_LIFT))
-        return dataclasses.replace(self._filter, lift_height=lift)
+    def _read(self, context, port: str, record: AttemptRecord, timing: str):
+        """Reads input `port` (its stage computes now) and records the wall time it took under `timing`."""
+        t0 = time.perf_counter()
+        value = self.GetInputPort(port).Eval(context)
+        record.timings[timing] = time.perf_counter() - t0
+        return value
 
     def _perceive_and_plan(self, context, s: _State, q, t):
         record = s.record
-        t0 = time.perf_counter()
-        seen: Observation = self.get_input_port(2).Eval(context)
-        X_WC, points_C, names = seen.X_WC, seen.points_C, seen.segment_names
-        target = names.index(self._target) if self._target in names else None
-        segments = np.where(seen.segments == target, 0, -1).astype(np.int64)
+        segments = self._read(context, "segments", record, "perceive")
         record.visible_points = int((segments == 0).sum())
-        record.timings["perceive"] = time.perf_counter() - t0
         if record.visible_points < self._min_visible:
             return self._finish(s, Cause.NOT_VISIBLE, t, q)
 
-        t0 = time.perf_counter()
-        objects = segments.copy()
-        for k, other in enumerate(i for i, name in enumerate(names) if name != self._target):
-            objects[seen.segments == other] = -2 - k
-        grasps_C: GraspSet = self._generate(points_C, segments=objects, seed=self._seed,
-                                            up_C=up_in_camera(X_WC.rotation().matrix()))
-        grasps_C = grasps_C.select(grasps_C.segment_ids == 0)
-        record.timings["generate"] = time.perf_counter() - t0
-        record.grasps = len(grasps_C)
-        if len(grasps_C) == 0:
-            self._observe(t, X_WC, points_C, segments)
+        grasps_W: GraspSet = self._read(context, "grasps_W", record, "generate")
+        grasps_W = grasps_W.select(grasps_W.segment_ids == 0)
+        record.grasps = len(grasps_W)
+        if len(grasps_W) == 0:
+            self._observe(context, t, segments)
             return self._finish(s, Cause.NO_GRASP_ON_TARGET, t, q)
 
-        t0 = time.perf_counter()
-        cloud_W = SceneCloud.make(X_WC.multiply(points_C.T).T, self._scene, segments=segments, q_robot=q)
-        checks = self._filter_for(cloud_W)
-        record.lift_height = checks.lift_height
-        result = filter_grasps(self._scene, grasps_C, q, scene_cloud=cloud_W, config=checks,
-                               X_WF=X_WC.GetAsMatrix4(), max_feasible=self._max_plans)
-        record.timings["filter"] = time.perf_counter() - t0
-        record.feasible = len(result.feasible)
-        record.reasons = result.counts()
-        if not result.feasible:
-            self._observe(t, X_WC, points_C, segments, grasps_C)
+        found: FilterOutput = self._read(context, "feasible", record, "filter")
+        record.lift_height = found.config.lift_height
+        record.feasible = len(found.result.feasible)
+        record.reasons = found.result.counts()
+        if not found.result.feasible:
+            self._observe(context, t, segments, grasps_W)
             return self._finish(s, Cause.NONE_FEASIBLE, t, q)
 
-        t0 = time.perf_counter()
-        # The observed objects as obstacles for the free motions (the target's columns leave with it).
-        columns = segment_columns(cloud_W.points_W, cloud_W.segments, floor_z=self._scene.table_top_z)
-        target_points = cloud_W.points_W[cloud_W.segments == 0]
-        for candidate in result.feasible[:self._max_plans]:
-            record.plans_tried += 1
-            plan = plan_pick(self._scene, q, candidate, self._planner, cloud_obstacles=columns,
-                             held_box=held_object_box(target_points, candidate.X_WG))
-            if plan.success:
-                break
-            record.plan_failures.append(plan.reason)
-        record.timings["plan"] = time.perf_counter() - t0
-        if not plan.success:
-            self._observe(t, X_WC, points_C, segments, grasps_C)
+        planned: PlannerOutput = self._read(context, "plan", record, "plan")
+        record.plans_tried = planned.tried
+        record.plan_failures = list(planned.failures)
+        if not planned.success:
+            self._observe(context, t, segments, grasps_W)
             return self._finish(s, Cause.PLANNING_FAILED, t, q)
 
+        candidate, parts = planned.candidate, planned.plan.segments
         record.grasp = {"score": candidate.score, "width": candidate.width, "twin": candidate.twin,
                         "X_WG": np.asarray(candidate.X_WG).round(5).tolist()}
-        parts = plan.segments
         s.trajectory = concatenate([parts["transit"].trajectory, parts["approach"].trajectory])
         s.second = concatenate([parts["lift"].trajectory, parts["transport"].trajectory])
         s.lift_end = parts["lift"].duration
         s.trajectory_start = t
         s.hand = candidate.opening  # the opening the filter checked
-        self._observe(t, X_WC, points_C, segments, grasps_C, candidate, (s.trajectory, s.second))
+        self._observe(context, t, segments, grasps_W, candidate, (s.trajectory, s.second))
         self._enter(s, Mode.TO_GRASP, t)
 
-    def _observe(self, t, X_WC: RigidTransform, points_C, segments, grasps_C: GraspSet | None = None,
-                 candidate=None, trajectories=None) -> None:
+    def _observe(self, context, t, segments, grasps_W: GraspSet | None = None, candidate=None,
+                 trajectories=None) -> None:
         """Hand the observer (if any) what this attempt saw and chose, in W; the hand's path sampled every 0.1 s
         of the planned trajectories."""
         if self._observer is None:
             return
-        X = X_WC.GetAsMatrix4()
+        seen: Observation = self.GetInputPort("observation").Eval(context)
         paths = [None, None]
         plant, ctx = self._scene.plant, self._scene.plant_context
         q_kept = plant.GetPositions(ctx)  # the planners' kinematics context is left as it was
@@ -336,7 +305,6 @@ class PickSequencer(LeafSystem):
             paths[i] = np.array([self._scene.X_WG(traj.value(u).ravel()).translation() for u in times])
         plant.SetPositions(ctx, q_kept)
         self._observer(Decision(
-            time=t, points_W=points_C @ X[:3, :3].T + X[:3, 3], segments=segments,
-            grasps_W=None if grasps_C is None else grasps_C.transformed(X, "W"),
+            time=t, points_W=seen.points_W, segments=np.where(segments == 0, 0, -1), grasps_W=grasps_W,
             X_WG=None if candidate is None else np.asarray(candidate.X_WG), opening=0.0 if candidate is None
             else candidate.opening, approach_W=paths[0], carry_W=paths[1]))

@@ -99,8 +99,8 @@ def test_same_seed_same_outcome(smoke_run, repo):
     _, rows = smoke_run
     first = rows[0]
     scenario = load_scenario(repo / "scenarios" / "smoke.yaml")
-    generate = make_grasp_generator(scenario.grasp_generator, "antipodal")
-    again = run_attempt(scenario, "smoke", initial_poses(scenario), first["target"], 1, generate, seed=first["seed"],
+    generator = make_grasp_generator(scenario.grasp_generator, "antipodal")
+    again = run_attempt(scenario, "smoke", initial_poses(scenario), first["target"], 1, generator, seed=first["seed"],
                         max_time=40.0).to_json()
     assert again["cause"] == first["cause"]
     np.testing.assert_allclose(again["record"]["grasp"]["X_WG"], first["record"]["grasp"]["X_WG"], atol=1e-4)

@@ -271,3 +271,61 @@ def test_too_narrow_width_is_retried_fully_open(scene, cloud, filtered):
     strict = filter_grasps(scene, grasps, scene.q_nominal, points, segments=segments,
                            config=FilterConfig(open_wide_retry=False))
     assert strict.reasons == [Reason.HAND_COLLIDES_WITH_CLOUD.value]
+
+
+def _filter_system_on(view, target, grasps_W):
+    """GraspFilterSystem alone, its inputs fixed to the demo view, ``grasps_W`` and the initial arm state."""
+    from pydrake.perception import PointCloud
+
+    from pickplace.feasibility import GraspFilterSystem
+
+    seen = view.observation()
+    cloud = PointCloud(len(seen.points_C))
+    cloud.mutable_xyzs()[:] = seen.points_C.T
+    system = GraspFilterSystem(view.scene, view.scenario.filter, max_feasible=3)
+    context = system.CreateDefaultContext()
+    for port, value in [("grasps_W", grasps_W), ("point_cloud", cloud), ("segments", view.segments(target)),
+                        ("X_WC", seen.X_WC), ("arm.state", view.ports["arm.state"])]:
+        system.GetInputPort(port).FixValue(context, value)
+    return system, context, seen
+
+
+def test_the_filter_system_is_filter_grasps_on_the_targets_grasps(demo_view):
+    """The system's ranking is filter_grasps' on the same cloud (target segment 0, the rest -1) with the lift
+    raised above the other objects; grasps on other segments are not considered."""
+    from grasping.antipodal import AntipodalGenerator
+    from pickplace.feasibility import LIFT_CLEARANCE, SceneCloud, filter_grasps
+
+    view, target = demo_view, "apple"
+    seen = view.observation()
+    segments = view.segments(target)
+    grasps_C = AntipodalGenerator(max_grasps=40).predict(seen.points_C, segments, seed=1)
+    grasps_W = grasps_C.transformed(seen.X_WC.GetAsMatrix4(), "W")
+    others = GraspSet(grasps_W.X[:5], grasps_W.widths[:5], grasps_W.scores[:5] + 1.0, grasps_W.contacts[:5],
+                      np.full(5, 1), "W")  # higher scores, another segment: never filtered
+    system, context, _ = _filter_system_on(view, target, GraspSet.concatenate([grasps_W, others]))
+    out = system.GetOutputPort("feasible").Eval(context)
+    assert len(out.grasps_W) == len(grasps_W) and (out.grasps_W.segment_ids == 0).all()
+    q = view.ports["arm.state"][:7]
+    cloud_W = SceneCloud.make(seen.points_W, view.scene, segments=np.where(segments == 0, 0, -1), q_robot=q)
+    np.testing.assert_allclose(out.cloud_W.points_W, cloud_W.points_W, atol=1e-12)
+    top = cloud_W.points_W[cloud_W.segments != 0][:, 2].max() - view.scene.table_top_z
+    assert out.config.lift_height == pytest.approx(max(view.scenario.filter.lift_height, top + LIFT_CLEARANCE))
+    direct = filter_grasps(view.scene, grasps_C, q, scene_cloud=cloud_W, config=out.config, max_feasible=3,
+                           X_WF=seen.X_WC.GetAsMatrix4())
+    assert out.result.reasons == direct.reasons and 0 < len(out.result.feasible) <= 3
+    assert [c.index for c in out.result.feasible] == [c.index for c in direct.feasible]
+
+
+def test_the_filter_system_refuses_grasps_in_another_frame_and_mismatched_segments(demo_view):
+    view = demo_view
+    grasps_C = GraspSet(np.eye(4)[None], [0.03], [0.5], [[0.0, 0.0, 0.5]], [0], "C")
+    system, context, seen = _filter_system_on(view, "apple", grasps_C)
+    with pytest.raises(ValueError, match="'grasps_W' must be in frame 'W', got 'C'"):
+        system.GetOutputPort("feasible").Eval(context)
+    system.GetInputPort("grasps_W").FixValue(context, GraspSet.empty("W"))
+    system.GetInputPort("segments").FixValue(context, np.zeros(3, np.int64))
+    with pytest.raises(ValueError, match=rf"'segments' has shape \(3,\), the point cloud has {len(seen.points_C)}"):
+        system.GetOutputPort("feasible").Eval(context)
+    system.GetInputPort("segments").FixValue(context, view.segments("apple"))
+    assert system.GetOutputPort("feasible").Eval(context).result is None  # nothing to filter

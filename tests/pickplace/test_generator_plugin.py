@@ -75,8 +75,8 @@ def test_bad_generator_names(plugin, tmp_path, capsys):
 def test_contact_graspnet_uses_the_shipped_rescorer_when_told_to(tmp_path):
     from grasping.rescore import GraspRescorer
 
-    off = make_grasp_generator(GraspGeneratorConfig()).__self__
-    on = make_grasp_generator(GraspGeneratorConfig(rescore=True)).__self__
+    off = make_grasp_generator(GraspGeneratorConfig())
+    on = make_grasp_generator(GraspGeneratorConfig(rescore=True))
     assert isinstance(on.rescorer, GraspRescorer) and off.rescorer is None
     with pytest.raises(FileNotFoundError, match="nowhere.pt"):
         make_grasp_generator(GraspGeneratorConfig(rescore=True, rescorer=str(tmp_path / "nowhere.pt")))

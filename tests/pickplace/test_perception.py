@@ -61,3 +61,33 @@ def test_the_perception_system_gives_the_same_segmented_cloud(observation, demo_
     np.testing.assert_allclose(seen.X_WC.GetAsMatrix4(), obs.X_WC.GetAsMatrix4())
     with pytest.raises(ValueError, match="one distinct label per object"):
         PerceptionSystem(["a", "b"], [3, 3])
+
+
+def test_the_perception_system_feeds_a_grasp_generator_for_its_target(observation):
+    """The generator-facing ports: the observation's points as a PointCloud, the target's points 0, every
+    other object's -2, -3, ... in segment order, the rest -1; without a target each object its own id."""
+    from pickplace.perception import PerceptionSystem, target_segments
+
+    station, _ = observation
+    context = station.diagram.CreateDefaultContext()
+    hold_initial_configuration(station, context)
+    names = list(station.objects)
+    target = names[1]
+    system = PerceptionSystem.for_station(station, target)
+    own = system.CreateDefaultContext()
+    for port in ("point_cloud_C", "label_image", "X_WC"):
+        system.GetInputPort(port).FixValue(own, station.diagram.GetOutputPort(f"camera0.{port}").Eval(context))
+    seen = system.GetOutputPort("observation").Eval(own)
+    cloud = system.GetOutputPort("point_cloud").Eval(own)
+    np.testing.assert_array_equal(np.asarray(cloud.xyzs(), np.float64).T, seen.points_C)  # float32 round trip
+    segments = system.GetOutputPort("segments").Eval(own)
+    assert segments.dtype == np.int64 and segments.shape == (len(seen.points_C),)
+    np.testing.assert_array_equal(segments == 0, seen.segments == seen.segment_id(target))
+    np.testing.assert_array_equal(segments == -1, seen.segments == -1)
+    for k, name in enumerate(n for n in names if n != target):
+        np.testing.assert_array_equal(segments == -2 - k, seen.segments == seen.segment_id(name))
+    assert (segments == 0).sum() > 100 and (segments <= -2).sum() > 100
+    np.testing.assert_array_equal(target_segments(seen, None), seen.segments)
+    np.testing.assert_allclose(system.GetOutputPort("X_WC").Eval(own).GetAsMatrix4(), seen.X_WC.GetAsMatrix4())
+    with pytest.raises(ValueError, match="target 'nothing' is not one of the objects"):
+        PerceptionSystem.for_station(station, "nothing")

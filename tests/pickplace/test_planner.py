@@ -373,3 +373,59 @@ def test_planning_budget_is_cpu_time_not_wall_clock():
     while _time.process_time() < t_end:
         pass
     assert d.expired
+
+
+@pytest.fixture(scope="module")
+def demo_feasible(demo_view):
+    """The filter's output for the apple of the demo view (antipodal grasps), as GraspFilterSystem gives it."""
+    from grasping.antipodal import AntipodalGenerator
+    from pickplace.feasibility import FilterOutput, SceneCloud
+
+    view = demo_view
+    seen = view.observation()
+    segments = view.segments("apple")
+    q = view.ports["arm.state"][:7]
+    grasps_W = AntipodalGenerator(max_grasps=40).predict(seen.points_C, segments, seed=1).transformed(
+        seen.X_WC.GetAsMatrix4(), "W")
+    cloud_W = SceneCloud.make(seen.points_W, view.scene, segments=np.where(segments == 0, 0, -1), q_robot=q)
+    result = filter_grasps(view.scene, grasps_W, q, scene_cloud=cloud_W, config=view.scenario.filter, max_feasible=2)
+    assert result.feasible
+    return FilterOutput(grasps_W, cloud_W, view.scenario.filter, result)
+
+
+def _plan_with(view, feasible, max_plans):
+    from pickplace.planner import PickPlannerSystem
+
+    system = PickPlannerSystem(view.scene, view.scenario.planner, max_plans=max_plans)
+    context = system.CreateDefaultContext()
+    system.GetInputPort("feasible").FixValue(context, feasible)
+    system.GetInputPort("arm.state").FixValue(context, view.ports["arm.state"])
+    return system.GetOutputPort("plan").Eval(context)
+
+
+def test_the_planner_system_plans_the_best_plannable_grasp(demo_view, demo_feasible):
+    """PickPlannerSystem alone, on a fixed filter output: the first grasp (rank order) whose whole pick plans;
+    a grasp that cannot be planned is recorded and the next one tried, at most max_plans of them."""
+    from pickplace.feasibility import FilterOutput, FilterResult
+    from pickplace.planner import PlannerOutput
+
+    view, ranked = demo_view, demo_feasible.result.feasible
+    out = _plan_with(view, demo_feasible, max_plans=5)
+    assert out.success
+    k = [c.index for c in ranked].index(out.candidate.index)  # (a fixed input value is a copy)
+    assert out.tried == k + 1 and len(out.failures) == k and "ok" not in out.failures
+    assert set(out.plan.segments) == {"transit", "approach", "lift", "transport"}
+    np.testing.assert_allclose(out.plan.trajectory.value(0.0).ravel(), view.ports["arm.state"][:7], atol=1e-6)
+
+    # A pre-grasp configuration with the arm down in the table cannot be reached.
+    good = out.candidate
+    bad = dataclasses.replace(good, q_pregrasp=np.array([0.0, 1.7, 0.0, -0.3, 0.0, 1.5, 0.0]))
+    ranked = FilterOutput(demo_feasible.grasps_W, demo_feasible.cloud_W, demo_feasible.config,
+                          FilterResult([bad, good], demo_feasible.result.candidates))
+    first_only = _plan_with(view, ranked, max_plans=1)
+    assert not first_only.success and first_only.tried == 1 and len(first_only.failures) == 1
+    assert first_only.candidate is None and first_only.failures[0] != "ok"
+    both = _plan_with(view, ranked, max_plans=2)
+    assert both.success and both.candidate.index == good.index and both.tried == 2 and both.failures == first_only.failures
+    nothing = _plan_with(view, FilterOutput.empty(), max_plans=5)
+    assert nothing == PlannerOutput() and not nothing.success

@@ -167,10 +167,10 @@ def test_inference_settings_are_the_checkpoints_with_the_scenarios_on_top(tmp_pa
     scenario = load_scenario(write(tmp_path, f"grasp_generator: {{checkpoint: {ckpt}, inference: "
                                              "{keep_best: 7, reorient_deg: 0}}\n"))
     assert scenario.grasp_generator.inference.given() == {"forward_passes": 8, "keep_best": 7, "reorient_deg": 0.0}
-    config = make_grasp_generator(scenario.grasp_generator).__self__.config
+    config = make_grasp_generator(scenario.grasp_generator).config
     assert config == InferenceConfig(score_threshold=0.05, fallback_threshold=0.04, keep_best=7, reorient_deg=0.0,
                                      forward_passes=8)
-    shipped = make_grasp_generator(load_scenario(write(tmp_path, "{}\n")).grasp_generator).__self__.config
+    shipped = make_grasp_generator(load_scenario(write(tmp_path, "{}\n")).grasp_generator).config
     assert shipped == InferenceConfig(forward_passes=8)  # a checkpoint without settings: the defaults
     with pytest.raises(ScenarioError, match=r"grasp_generator.inference.fallback_threshold: expected <= "
                                             r"score_threshold \(0.03\), got 0.04"):
