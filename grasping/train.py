@@ -286,7 +286,8 @@ def evaluate_loss(model: ContactGraspNet, views: SceneViews, indices: list[int],
         for i in indices:
             x, pos, X, w = make_batch(views, [i], model.config.n_points, rng, device)
             out = model(x)
-            terms = contact_graspnet_loss(out, GraspTargets.at_points(pos, X, w, out.indices), loss_weights(cfg))
+            terms = contact_graspnet_loss(out, GraspTargets.at_points(pos, X, w, out.indices), loss_weights(cfg),
+                                          cloud=x)
             for k, v in terms.items():
                 sums[k] = sums.get(k, 0.0) + float(v)
     model.train(was_training)
@@ -343,7 +344,7 @@ def train(cfg: dict, restart: bool = False, progress: bool = True, max_steps: in
 
     csv_path = out / "log.csv"
     fields = ["step", "time", "wall_s", "lr", "total", "score", "add_s", "width", "direction", "positives",
-              "it_per_s", "val_total", "val_score", "val_add_s", "val_width", "good", "val_good"]
+              "it_per_s", "val_total", "val_score", "val_add_s", "val_width", "good", "val_good", "clear", "val_clear"]
     new_csv = not csv_path.is_file() or csv_path.stat().st_size == 0
     if not new_csv:  # a resumed run keeps the columns its log began with (log.jsonl holds every term)
         with open(csv_path, newline="") as f:
@@ -373,7 +374,8 @@ def train(cfg: dict, restart: bool = False, progress: bool = True, max_steps: in
             idx = [int(i) for i in rng.integers(0, len(views), bs)]
             x, pos, X, w = make_batch(views, idx, net_cfg.n_points, rng, device, roll_deg=roll_deg)
             out_net = model(x)
-            terms = contact_graspnet_loss(out_net, GraspTargets.at_points(pos, X, w, out_net.indices), weights)
+            terms = contact_graspnet_loss(out_net, GraspTargets.at_points(pos, X, w, out_net.indices), weights,
+                                          cloud=x)
             optimiser.zero_grad(set_to_none=True)
             terms["total"].backward()
             if cfg["optim"]["grad_clip"]:

@@ -4,7 +4,9 @@ The score's target is the paper's (``score_target="contact"``: a label contact l
 or, with ``score_target="grasp"``, that contact AND the grasp the network itself predicts there (its rotation,
 its width from the most confident bin) lies within ``grasp_tolerance`` ADD-S of a label grasp of the cloud
 and opens at least to that label's width: the score then ranks the network's own grasps, not only the points
-where some grasp exists.
+where some grasp exists. ``score_target="clear"`` asks in addition that the hand of that grasp, at the opening an
+executor commands (its width + COMMAND_MARGIN), holds none of the input cloud's points (the network then learns
+to score down grasps whose fingers or palm would enter what it sees).
 
 All poses are X_CG in the network's input frame C (metres); see :mod:`.representation`.
 """
@@ -14,6 +16,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -64,11 +67,13 @@ class LossWeights:
             raise ValueError(f"loss.top_k: expected an integer >= 1, got {self.top_k!r}")
         if self.score_target not in SCORE_TARGETS:
             raise ValueError(f"loss.score_target: expected one of {SCORE_TARGETS}, got {self.score_target!r}")
-        if self.score_target == "grasp" and self.grasp_tolerance <= 0:
+        if self.score_target in ("grasp", "clear") and self.grasp_tolerance <= 0:
             raise ValueError(f"loss.grasp_tolerance: expected > 0 m, got {self.grasp_tolerance!r}")
 
 
-SCORE_TARGETS = ("contact", "grasp")
+SCORE_TARGETS = ("contact", "grasp", "clear")
+CLEAR_MARGIN = 0.001
+"""Depth (m) a cloud point must lie inside a hand box to count against a grasp (the depth noise of a camera)."""
 
 
 def score_loss(score_logits: Tensor, positive: Tensor, top_k: int) -> Tensor:
@@ -117,22 +122,52 @@ def add_s_loss(out: ContactGraspNetOutput, targets: GraspTargets) -> Tensor:
     return total / max(n_positive, 1)
 
 
+def hand_clear(X: Tensor, openings: Tensor, cloud: Tensor, margin: float = CLEAR_MARGIN) -> Tensor:
+    """(P,) bool: no point of ``cloud`` (N, 3) lies deeper than ``margin`` inside a collision box of the hand
+    (gripper.hand_boxes: palm, pads, fingers) at pose X (P, 4, 4) and finger opening ``openings`` (P,), metres,
+    all in one frame."""
+    if len(X) == 0:
+        return torch.ones(0, dtype=torch.bool, device=X.device)
+    boxes = gripper.hand_boxes(0.0)
+    centres = torch.as_tensor(np.array([b.center for b in boxes]), dtype=X.dtype, device=X.device)  # (6, 3)
+    half = torch.as_tensor(np.array([b.size / 2 - margin for b in boxes]), dtype=X.dtype, device=X.device)
+    # At opening o the pads and fingers move out by o / 2 along y (left +, right -).
+    side = torch.as_tensor([0.0 if b.name.startswith("palm") else (1.0 if b.name.startswith("left") else -1.0)
+                            for b in boxes], dtype=X.dtype, device=X.device)
+    centres = centres.expand(len(X), -1, -1).clone()
+    centres[..., 1] += side * openings[:, None] / 2
+    p_G = (cloud[None] - X[:, None, :3, 3]) @ X[:, :3, :3]  # (P, N, 3)
+    inside = ((p_G[:, None] - centres[:, :, None]).abs() <= half[None, :, None]).all(-1)  # (P, 6, N)
+    return ~inside.flatten(1).any(-1)
+
+
+def _own_grasps(out: ContactGraspNetOutput, i: int, pos: Tensor) -> tuple[Tensor, Tensor]:
+    """The network's own grasps (X (P, 4, 4), widths (P,): most confident bin) at the points ``pos`` of cloud i."""
+    b, a = rep.baseline_and_approach(out.z1[i, pos], out.z2[i, pos])
+    widths = rep.widths_from_logits(out.width_logits[i, pos].to(b.dtype))
+    return rep.grasp_poses(out.points[i, pos].to(b.dtype), b, a, widths), widths
+
+
 @torch.no_grad()
-def good_grasps(out: ContactGraspNetOutput, targets: GraspTargets, tolerance: float) -> Tensor:
+def good_grasps(out: ContactGraspNetOutput, targets: GraspTargets, tolerance: float,
+                cloud: Tensor | None = None) -> Tensor:
     """(B, M) bool: positive points whose predicted grasp, with its own width (most confident bin), lies within
     ``tolerance`` (m, mean control-point distance) of a positive label grasp of its cloud and opens, at
-    ``gripper.COMMAND_MARGIN`` beyond its width, at least to that label grasp's width."""
+    ``gripper.COMMAND_MARGIN`` beyond its width, at least to that label grasp's width; given the input
+    ``cloud`` (B, N, 3), also with its hand at that opening clear of the cloud's points (:func:`hand_clear`)."""
     good = torch.zeros_like(targets.positive)
     for i in range(out.z1.shape[0]):
         pos = targets.positive[i]
         if not pos.any():
             continue
-        b, a = rep.baseline_and_approach(out.z1[i, pos], out.z2[i, pos])
-        widths = rep.widths_from_logits(out.width_logits[i, pos].to(b.dtype))
-        X_pred = rep.grasp_poses(out.points[i, pos].to(b.dtype), b, a, widths)
-        distance, j = _nearest_label(X_pred, targets.X[i, pos].to(b.dtype)).min(dim=1)
-        opens = widths + gripper.COMMAND_MARGIN >= targets.widths[i, pos].to(b.dtype)[j]
-        good[i, pos] = (distance < tolerance) & opens
+        X_pred, widths = _own_grasps(out, i, pos)
+        distance, j = _nearest_label(X_pred, targets.X[i, pos].to(X_pred.dtype)).min(dim=1)
+        opens = widths + gripper.COMMAND_MARGIN >= targets.widths[i, pos].to(X_pred.dtype)[j]
+        ok = (distance < tolerance) & opens
+        if cloud is not None and ok.any():
+            openings = (widths[ok] + gripper.COMMAND_MARGIN).clamp_max(gripper.MAX_OPENING)
+            ok[ok.clone()] = hand_clear(X_pred[ok], openings, cloud[i].to(X_pred.dtype))
+        good[i, pos] = ok
     return good
 
 
@@ -158,13 +193,22 @@ def direction_loss(out: ContactGraspNetOutput, targets: GraspTargets) -> Tensor:
 
 
 def contact_graspnet_loss(out: ContactGraspNetOutput, targets: GraspTargets,
-                          weights: LossWeights = LossWeights()) -> dict[str, Tensor]:
-    """{"score", "add_s", "width", ["direction",] "good", "total"}: the terms and their weighted sum; ``good``,
-    not part of the total, is the fraction of positive points whose predicted grasp counts as good
-    (:func:`good_grasps` at ``grasp_tolerance``): how well the network places its own grasps."""
-    good_points = good_grasps(out, targets, weights.grasp_tolerance or LossWeights.grasp_tolerance)
-    good = good_points.sum() / targets.positive.sum().clamp_min(1)
-    score_labels = good_points if weights.score_target == "grasp" else targets.positive
+                          weights: LossWeights = LossWeights(), cloud: Tensor | None = None) -> dict[str, Tensor]:
+    """{"score", "add_s", "width", ["direction",] "good", ["clear",] "total"}: the terms and their weighted sum;
+    ``good``, not part of the total, is the fraction of positive points whose predicted grasp counts as good
+    (:func:`good_grasps` at ``grasp_tolerance``): how well the network places its own grasps; with the input
+    ``cloud`` (B, N, 3), ``clear`` is the fraction that are good with the hand clear of the cloud (the score's
+    labels for ``score_target="clear"``, which needs the cloud)."""
+    tolerance = weights.grasp_tolerance or LossWeights.grasp_tolerance
+    good_points = good_grasps(out, targets, tolerance)
+    n_positive = targets.positive.sum().clamp_min(1)
+    good = good_points.sum() / n_positive
+    clear_points = None
+    if cloud is not None:
+        clear_points = good_grasps(out, targets, tolerance, cloud)
+    elif weights.score_target == "clear":
+        raise ValueError("loss.score_target 'clear' needs the input cloud (contact_graspnet_loss(..., cloud=))")
+    score_labels = {"grasp": good_points, "clear": clear_points}.get(weights.score_target, targets.positive)
     terms = {
         "score": score_loss(out.score_logits, score_labels, weights.top_k),
         "add_s": add_s_loss(out, targets),
@@ -176,4 +220,6 @@ def contact_graspnet_loss(out: ContactGraspNetOutput, targets: GraspTargets,
         total = total + weights.direction * terms["direction"]
     terms["total"] = total
     terms["good"] = good.to(total.dtype)
+    if clear_points is not None:
+        terms["clear"] = (clear_points.sum() / n_positive).to(total.dtype)
     return terms

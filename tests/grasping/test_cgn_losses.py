@@ -1,5 +1,9 @@
+import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
 
 from grasping import gripper
 from grasping.contact_graspnet import representation as rep
@@ -10,6 +14,7 @@ from grasping.contact_graspnet.losses import (
     contact_graspnet_loss,
     control_points,
     good_grasps,
+    hand_clear,
     score_loss,
 )
 from grasping.contact_graspnet.model import ContactGraspNet, ContactGraspNetOutput
@@ -160,6 +165,47 @@ def test_grasp_score_target_labels_only_good_grasps():
     paper = contact_graspnet_loss(bad_out, targets)
     assert paper["score"].item() < 1e-6 and paper["good"].item() == 0.0  # the paper's target ignores the pose
     assert contact_graspnet_loss(good_out, targets)["good"].item() == 1.0  # which every run logs
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), opening=st.floats(0.0, gripper.MAX_OPENING))
+def test_hand_clear_agrees_with_the_hand_boxes(seed, opening):
+    """hand_clear (torch, batched) says what gripper.points_in_hand says for every pose: clear iff no point in a box."""
+    rng = np.random.default_rng(seed)
+    X = np.tile(np.eye(4), (4, 1, 1))
+    X[:, :3, :3] = Rotation.random(4, random_state=seed).as_matrix()
+    X[:, :3, 3] = rng.uniform(-0.05, 0.05, (4, 3))
+    cloud = rng.uniform(-0.15, 0.15, (300, 3))
+    openings = np.full(4, opening)
+    got = hand_clear(torch.from_numpy(X), torch.from_numpy(openings), torch.from_numpy(cloud), margin=0.0)
+    expected = [not gripper.points_in_hand((cloud - x[:3, 3]) @ x[:3, :3], opening).any() for x in X]
+    assert got.tolist() == expected
+
+
+def test_clear_score_target_labels_only_grasps_whose_hand_misses_the_cloud():
+    """A point inside the left pad of the exact label grasps makes those grasps not clear: their score label is
+    0 under score_target clear, 1 under grasp; a point 5 mm inside the pad counts, one 0.5 mm inside does not."""
+    points, positive, z1, z2, widths, targets = _scene(b=1, seed=5)
+    width_logits = 40 * rep.width_bin_labels(widths) - 20
+    out = _output(points, z1, z2, torch.where(positive, 20.0, -20.0), width_logits)
+    i = int(torch.nonzero(positive[0])[0, 0])
+    X_pred, w_pred = rep.predicted_grasps(points[0, i], z1[0, i], z2[0, i], width_logits[0, i])
+    q = float(min(w_pred + gripper.COMMAND_MARGIN, gripper.MAX_OPENING)) / 2
+    far = torch.full((1, 1, 3), 100.0)
+
+    def in_pad(depth):  # a point `depth` inside the left pad's inner face, at the pad's centre height
+        p_G = torch.tensor([0.0, q + depth, gripper.BASELINE_DEPTH], dtype=X_pred.dtype)
+        return (X_pred[:3, :3] @ p_G + X_pred[:3, 3]).reshape(1, 1, 3).to(points.dtype)
+
+    clear = LossWeights(score_target="clear", grasp_tolerance=0.01)
+    free = contact_graspnet_loss(out, targets, clear, cloud=far)
+    assert free["clear"].item() == free["good"].item() == 1.0 and free["score"].item() < 1e-6
+    hit = good_grasps(out, targets, 0.01, cloud=in_pad(0.005))
+    assert not hit[0, i] and hit.sum() >= 1
+    assert good_grasps(out, targets, 0.01, cloud=in_pad(0.0005))[0, i]  # within the noise margin
+    assert contact_graspnet_loss(out, targets, clear, cloud=in_pad(0.005))["score"].item() > 0.0
+    with pytest.raises(ValueError, match="'clear' needs the input cloud"):
+        contact_graspnet_loss(out, targets, clear)
 
 
 @pytest.mark.parametrize("field, value", [("score_target", "pose"), ("grasp_tolerance", float("nan")),

@@ -131,14 +131,15 @@ def test_resuming_from_a_train_state_with_a_pickled_payload_runs_nothing(dataset
     assert not marker.exists()
 
 
-def test_grasp_score_target_trains_and_logs_its_good_fraction(dataset, tmp_path):
+@pytest.mark.parametrize("target", ["grasp", "clear"])
+def test_grasp_score_targets_train_and_log_their_good_and_clear_fractions(dataset, tmp_path, target):
     out = tmp_path / "run"
     cfg = _config(out, dataset, 6)
-    cfg["loss"].update(score_target="grasp", grasp_tolerance=0.02)
+    cfg["loss"].update(score_target=target, grasp_tolerance=0.02)
     T.train(cfg, progress=False)
     with open(out / "log.csv", newline="") as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == 6 and all(0.0 <= float(r["good"]) <= 1.0 for r in rows)
+    assert len(rows) == 6 and all(0.0 <= float(r["clear"]) <= float(r["good"]) <= 1.0 for r in rows)
     # resuming keeps the columns the log began with
     cfg["optim"]["iterations"] = 8
     T.train(cfg, progress=False)
