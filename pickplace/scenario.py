@@ -630,14 +630,12 @@ def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
             _check_checkpoint(source, f"grasp_generator.{key}", Path(path).expanduser(), fmt)
     if gen.kind == "contact_graspnet":  # the settings as they will run: the checkpoint's, overridden
         from grasping.contact_graspnet.checkpoint import DEFAULT_CHECKPOINT
-        from grasping.contact_graspnet.settings import InferenceConfig
+        from grasping.contact_graspnet.settings import InferenceConfig, checkpoint_inference
 
         path = Path(gen.checkpoint).expanduser() if gen.checkpoint else DEFAULT_CHECKPOINT
-        stat = path.stat()
         try:
-            InferenceConfig.from_dict(gen.inference.given(), base=_carried_inference(str(path.resolve()),
-                                                                                     stat.st_mtime_ns, stat.st_size),
-                                      where="grasp_generator.inference.")
+            carried = checkpoint_inference(_read_metadata(path), where=f"{path.resolve()}: inference.")
+            InferenceConfig.from_dict(gen.inference.given(), base=carried, where="grasp_generator.inference.")
         except ValueError as exc:
             raise ScenarioError(f"{source}: {exc}") from None
 
@@ -657,13 +655,23 @@ def on_table(scenario: Scenario, p_WO: np.ndarray) -> bool:
 
 
 @functools.lru_cache(maxsize=16)
-def _carried_inference(path: str, mtime_ns: int, size: int):
-    """The inference settings the checkpoint file ``path`` carries, read once per file version (a run loads
-    many scenarios of one checkpoint)."""
-    from grasping.contact_graspnet.checkpoint import read_checkpoint
-    from grasping.contact_graspnet.settings import checkpoint_inference
+def _checkpoint_metadata(path: str, mtime_ns: int, size: int, fmt: str | None) -> dict:
+    """The metadata of the checkpoint file ``path`` (a grasp network's, or with ``fmt`` "rescorer" a
+    re-scorer's), read and checked (format, version, weights' digest) once per file version: a run loads many
+    scenarios of one checkpoint, and a scenario is checked and then asks for its settings."""
+    from grasping.contact_graspnet import checkpoint as ck
 
-    return checkpoint_inference(read_checkpoint(path)["metadata"], where=f"{path}: inference.")
+    if fmt is None:
+        return ck.read_checkpoint(path)["metadata"]
+    from grasping.rescore import FORMAT, VERSION
+
+    return ck.read_checkpoint(path, fmt=FORMAT, version=VERSION, kind="grasp re-scorer")["metadata"]
+
+
+def _read_metadata(path: Path, fmt: str | None = None) -> dict:
+    path = path.resolve()
+    stat = path.stat()
+    return _checkpoint_metadata(str(path), stat.st_mtime_ns, stat.st_size, fmt)
 
 
 def _check_checkpoint(source: str, key: str, path: Path, fmt: str | None) -> None:
@@ -672,13 +680,9 @@ def _check_checkpoint(source: str, key: str, path: Path, fmt: str | None) -> Non
     if not path.is_file():
         _fail(source, key, f"checkpoint file not found: {path.resolve()}")
     from grasping.contact_graspnet import checkpoint as ck
-    from grasping.rescore import FORMAT, VERSION
 
     try:
-        if fmt is None:
-            ck.read_checkpoint(path)
-        else:
-            ck.read_checkpoint(path, fmt=FORMAT, version=VERSION, kind="grasp re-scorer")
+        _read_metadata(path, fmt)
     except ck.CheckpointError as exc:
         _fail(source, key, str(exc))
 

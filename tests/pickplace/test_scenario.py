@@ -1,4 +1,5 @@
 """Scenario files: good ones load into typed structs; bad ones give errors naming file, key and expectation."""
+import os
 import textwrap
 
 import numpy as np
@@ -150,6 +151,24 @@ def test_look_at_points_camera_z_at_target():
     # Image "down" (+y) points downward in the world for a camera looking forward.
     assert X_WC.rotation().matrix()[2, 1] < 0
     np.testing.assert_allclose(X_WC.rotation().matrix().T @ X_WC.rotation().matrix(), np.eye(3), atol=1e-12)
+
+
+def test_a_scenarios_checkpoint_is_read_once_per_file_version(tmp_path, monkeypatch):
+    """Checking the checkpoint and reading its settings share one read; more scenarios of the same file read
+    nothing more; a rewritten file is read again."""
+    from grasping.contact_graspnet import checkpoint as ck
+
+    reads = []
+    real = ck.read_checkpoint
+    monkeypatch.setattr(ck, "read_checkpoint", lambda path, **kw: reads.append(str(path)) or real(path, **kw))
+    copy = tmp_path / "net.pt"
+    copy.write_bytes(ck.DEFAULT_CHECKPOINT.read_bytes())
+    for _ in range(3):
+        load_scenario(write(tmp_path, f"grasp_generator: {{checkpoint: {copy}}}\n"))
+    assert reads == [str(copy.resolve())]
+    os.utime(copy, ns=(1, 1))  # the same bytes with another modification time: another file version
+    load_scenario(write(tmp_path, f"grasp_generator: {{checkpoint: {copy}}}\n"))
+    assert len(reads) == 2
 
 
 def test_inference_settings_are_the_checkpoints_with_the_scenarios_on_top(tmp_path):
