@@ -39,6 +39,7 @@ from grasping.contact_graspnet.model import (
     SetAbstractionConfig,
 )
 from grasping.contact_graspnet.settings import InferenceConfig
+from grasping.train_config import checked_train_config, load_train_config
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -74,55 +75,14 @@ PRESETS: dict[str, dict[str, Any]] = {
         global_mlp=(64, 128), fp_mlps=((64,), (64,), (64, 64)), head_hidden=32, head_dropout=0.0).to_dict(),
 }
 
-DEFAULTS: dict[str, Any] = {
-    "name": "run",
-    "seed": 0,
-    "device": "auto",
-    "threads": 0,                # 0: leave torch's default
-    "model": {"preset": "cpu_small"},
-    "init": None,                # checkpoint to start from (fine-tuning); same network config, loaded strictly
-    "data": {"train": ".cache/grasping/datasets/train", "val": None, "val_views": 16, "max_open_files": 64,
-             "roll_deg": 0.0},     # training views only: see make_batch
-    "optim": {"batch_size": 1, "iterations": 10000, "lr": 1e-3, "lr_final": 1e-4, "decay_start": 0.1,
-              "weight_decay": 0.0, "grad_clip": 10.0},
-    "loss": {"score": 1.0, "add_s": 10.0, "width": 1.0, "direction": 0.0, "top_k": 512, "score_target": "contact",
-             "grasp_tolerance": 0.01},
-    "log_every": 10,
-    "val_every": 500,
-    "checkpoint_every": 200,
-    "keep_every": 2000,
-    "out": ".cache/grasping/runs/{name}",
-}
-
-
 # ----------------------------------------------------------------------------------------------
 # config
 
 
-def _merge(base: dict, over: dict) -> dict:
-    out = copy.deepcopy(base)
-    for k, v in (over or {}).items():
-        if k not in out:
-            raise ValueError(f"unknown config key {k!r} (known: {sorted(out)})")
-        out[k] = _merge(out[k], v) if isinstance(out[k], dict) and isinstance(v, dict) and k != "model" else v
-    return out
-
-
 def load_config(path: str | Path | None, overrides: dict | None = None) -> dict:
-    """The full training config: DEFAULTS updated by the file (YAML or JSON) and ``overrides``."""
-    data: dict = {}
-    if path is not None:
-        text = Path(path).read_text()
-        if str(path).endswith(".json"):
-            data = json.loads(text)
-        else:
-            import yaml
-
-            data = yaml.safe_load(text) or {}
-    cfg = _merge(DEFAULTS, data)
-    cfg = _merge(cfg, overrides or {})
-    cfg["out"] = cfg["out"].format(name=cfg["name"])
-    return cfg
+    """The full training config (:class:`grasping.train_config.TrainConfig`: the file, YAML or JSON, over the
+    defaults, and ``overrides`` over both), checked, in its dict form."""
+    return load_train_config(path, overrides).to_dict()
 
 
 def model_config(spec: dict | str) -> ContactGraspNetConfig:
@@ -135,6 +95,8 @@ def model_config(spec: dict | str) -> ContactGraspNetConfig:
         raise ValueError(f"unknown model preset {preset!r}; expected one of {sorted(PRESETS)}")
     base = copy.deepcopy(PRESETS[preset])
     for k, v in spec.items():
+        if v is None:  # a TrainConfig model field left unset: the preset's value
+            continue
         if k not in base:
             raise ValueError(f"unknown model field {k!r}")
         base[k] = v
@@ -259,7 +221,7 @@ def learning_rate(cfg: dict, step: int) -> float:
     """Constant for the first ``decay_start`` fraction, then exponential decay to ``lr_final``."""
     o = cfg["optim"]
     start = o["decay_start"] * o["iterations"]
-    if step <= start:
+    if step <= start or o["lr"] == 0:
         return o["lr"]
     frac = min(1.0, (step - start) / max(1.0, o["iterations"] - start))
     return o["lr"] * (o["lr_final"] / o["lr"]) ** frac
@@ -295,7 +257,9 @@ def evaluate_loss(model: ContactGraspNet, views: SceneViews, indices: list[int],
 
 
 def train(cfg: dict, restart: bool = False, progress: bool = True, max_steps: int | None = None) -> dict:
-    """Run (or resume) the training described by ``cfg``; returns a summary dict."""
+    """Run (or resume) the training described by ``cfg`` (load_config's dict, or a TrainConfig); returns a
+    summary dict."""
+    cfg = checked_train_config(cfg).to_dict()
     out = Path(cfg["out"])
     if not out.is_absolute():
         out = REPO / out
@@ -337,8 +301,6 @@ def train(cfg: dict, restart: bool = False, progress: bool = True, max_steps: in
         val_idx = sorted(vr.choice(len(val_views), min(cfg["data"]["val_views"], len(val_views)), replace=False))
     weights = loss_weights(cfg)
     roll_deg = float(cfg["data"]["roll_deg"])
-    if not 0.0 <= roll_deg <= 180.0:
-        raise ValueError(f"data.roll_deg: expected 0 .. 180 degrees, got {roll_deg}")
     total = cfg["optim"]["iterations"] if max_steps is None else min(cfg["optim"]["iterations"], step + max_steps)
     bs = cfg["optim"]["batch_size"]
 

@@ -11,8 +11,6 @@ to score down grasps whose fingers or palm would enter what it sees).
 All poses are X_CG in the network's input frame C (metres); see :mod:`.representation`.
 """
 
-from __future__ import annotations
-
 import math
 from dataclasses import dataclass
 
@@ -37,13 +35,13 @@ class GraspTargets:
     widths: Tensor
 
     @classmethod
-    def at_points(cls, positive: Tensor, X: Tensor, widths: Tensor, indices: Tensor) -> GraspTargets:
+    def at_points(cls, positive: Tensor, X: Tensor, widths: Tensor, indices: Tensor) -> "GraspTargets":
         """Pick per-input-point labels (B, N), (B, N, 4, 4), (B, N) at the network's output indices (B, M)."""
         rows = torch.arange(indices.shape[0], device=indices.device)[:, None]
         return cls(positive[rows, indices], X[rows, indices], widths[rows, indices])
 
 
-@dataclass(frozen=True)
+@dataclass
 class LossWeights:
     """Weights of the total loss (paper: 1, 10, 1), the number of hardest score terms kept per cloud, and
     the weight of the optional direction cosine loss (0 in the paper; the public release has it as an

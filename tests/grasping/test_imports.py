@@ -10,7 +10,7 @@ import pytest
 
 RUN_TIME = ["grasping.contact_graspnet.inference", "grasping.rescore", "grasping.antipodal", "grasping.system",
             "grasping.api", "grasping.types", "grasping.gripper", "grasping.camera"]
-TRAINING = ("evaluate", "evaluate_real", "train", "compare", "curves", "rescore_train", "bench", "bench_predict",
+TRAINING = ("evaluate", "evaluate_real", "train", "train_config", "compare", "curves", "rescore_train", "bench", "bench_predict",
             "bench_service", "data", "benchmarks")
 
 

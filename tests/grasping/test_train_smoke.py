@@ -65,10 +65,44 @@ def test_resume_continues_exactly(dataset, tmp_path):
 def test_model_presets_and_config_errors():
     assert T.model_config("paper") == T.ContactGraspNetConfig()
     assert T.model_config({"preset": "tiny", "head_dropout": 0.1}).head_dropout == 0.1
-    with pytest.raises(ValueError):
-        T.load_config(None, {"optimm": {}})
-    with pytest.raises(ValueError):
+    assert T.model_config(T.load_config(None, {"model": {"preset": "tiny"}})["model"]) == T.model_config("tiny")
+    with pytest.raises(ValueError, match="huge"):
         T.model_config({"preset": "huge"})
+
+
+@pytest.mark.parametrize(("override", "message"), [
+    ({"optimm": {}}, "optimm"),
+    ({"optim": {"lr": float("nan")}}, r"optim\.lr: expected a finite number, got nan"),
+    ({"loss": {"add_s": float("inf")}}, r"loss\.add_s: expected a finite number, got inf"),
+    ({"optim": {"iterations": 2.5}}, "iterations"),
+    ({"optim": {"lr": -1.0}}, r"optim\.lr: expected a finite number >= 0, got -1\.0"),
+    ({"data": {"roll_deg": 200.0}}, r"data\.roll_deg: expected 0 \.\. 180 degrees, got 200\.0"),
+    ({"model": {"n_points": 0}}, r"model\.n_points: expected an integer >= 1, got 0"),
+    ({"loss": {"score_target": "foo"}}, "loss.score_target: expected one of"),
+    ({"device": "tpu"}, "device: expected auto, cpu or cuda"),
+])
+def test_a_bad_config_value_is_a_one_line_error_naming_the_file_and_key(tmp_path, override, message):
+    path = tmp_path / "bad.yaml"
+    path.write_text("name: bad\n")
+    with pytest.raises(ValueError, match=message) as err:
+        T.load_config(path, override)
+    assert str(err.value).startswith(f"{path}: ") and "\n" not in str(err.value)
+
+
+def test_a_config_edited_after_loading_is_checked_again_when_training_starts(tmp_path):
+    cfg = T.load_config(T.REPO / "grasping" / "configs" / "tiny.yaml", {"out": str(tmp_path / "run")})
+    cfg["optim"]["batch_size"] = 0
+    with pytest.raises(ValueError, match=r"optim\.batch_size: expected an integer >= 1, got 0"):
+        T.train(cfg, progress=False)
+    assert not (tmp_path / "run").exists()
+
+
+def test_json_and_yaml_configs_load_alike(tmp_path):
+    yaml_cfg = T.load_config(T.REPO / "grasping" / "configs" / "real_mixed_clear.yaml")
+    path = tmp_path / "same.json"
+    path.write_text(json.dumps(yaml_cfg))
+    assert T.load_config(path) == yaml_cfg
+    assert yaml_cfg["loss"]["score_target"] == "clear" and len(yaml_cfg["data"]["train"]) == 2
 
 
 def test_init_starts_from_a_checkpoint_and_rejects_another_network(dataset, tmp_path):
