@@ -2,7 +2,7 @@
 
   pickplace run SCENARIO.yaml [--duration S] [--attempts N] [--out DIR] [--meshcat] [--record FILE.html]
   pickplace experiment EXPERIMENT.yaml --generator contact_graspnet|antipodal|module:Name [--workers N]
-                       [--executor local|ray] [--record DIR] [--out DIR]
+                       [--executor local|ray] [--record DIR] [--out DIR] [--seed N]
   pickplace replay EXPERIMENT.yaml --reference results/contact_graspnet --generator antipodal --out DIR
 """
 from __future__ import annotations
@@ -109,7 +109,7 @@ def _experiment(args: argparse.Namespace) -> int:
         if record_dir:
             record_dir.mkdir(parents=True, exist_ok=True)
         rows[name] = run_experiment(args.experiment, generator, out_dir, workers=args.workers,
-                                    executor=args.executor, record_dir=record_dir)
+                                    executor=args.executor, record_dir=record_dir, seed=args.seed)
         seconds = time.perf_counter() - t0
         summaries[name] = summarize(rows[name], targets)
         t = summaries[name]["total"]
@@ -187,6 +187,8 @@ def main(argv: list[str] | None = None) -> int:
     exp.add_argument("--executor", choices=["local", "serial", "ray"], default="local")
     exp.add_argument("--record", type=Path, default=None, metavar="DIR", help="Meshcat HTML playback per scene")
     exp.add_argument("--out", type=Path, default=Path("results"), help="results folder (resumes what is there)")
+    exp.add_argument("--seed", type=int, default=None,
+                     help="experiment seed instead of the file's (a results folder holds one seed)")
     exp.set_defaults(func=_experiment)
     rep = sub.add_parser("replay", help="each target's first attempt of a recorded experiment, replayed from the "
                                         "scene it saw (paired comparison of generators or settings)")

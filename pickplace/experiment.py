@@ -12,6 +12,7 @@ pure function of (scene, poses, target, seed). Each attempt appends one line to 
 JSONL file, including the object poses it left behind; rerunning resumes from there.
 """
 
+import dataclasses
 import json
 import logging
 import math
@@ -290,6 +291,13 @@ def run_scene(scene_path: Path, scene_index: int, generator: str, config: Experi
     scene_name = scene_path.stem
     drop_torn_tail(results)
     done = [r for r in read_results(results) if r["scene"] == scene_name]
+    for r in done:  # a results folder holds one experiment seed: resuming must not mix two
+        if r.get("target") in scenario.targets and "seed" in r:
+            expected = attempt_seed(config.seed, scene_index, scenario.targets.index(r["target"]), int(r["attempt"]))
+            if int(r["seed"]) != expected:
+                raise ValueError(f"{results}: holds attempts of another experiment seed than {config.seed} (attempt "
+                                 f"{r['attempt']} of {r['target']} ran with attempt seed {r['seed']}, expected "
+                                 f"{expected}); use another results folder")
     grasp_generator = None
     clock = 0.0  # simulated time at which the next attempt starts (attempts follow each other when recording)
     if record_dir is not None:
@@ -437,13 +445,17 @@ def _scene_task(task):
 
 
 def run_experiment(experiment_path: Path, generator: str, out_dir: Path, workers: int = 1, executor: str = "local",
-                   record_dir: Path | None = None) -> list[dict]:
-    """All scenes (in parallel over `workers`), then the merged per-attempt JSONL in `out_dir`."""
+                   record_dir: Path | None = None, seed: int | None = None) -> list[dict]:
+    """All scenes (in parallel over `workers`), then the merged per-attempt JSONL in `out_dir`. ``seed``: the
+    experiment seed instead of the file's (every attempt's seed derives from it: attempt_seed)."""
     from tqdm import tqdm
 
     from grasping.parallel import map_tasks
 
     config, scenes = load_experiment(experiment_path)
+    if seed is not None:
+        config = dataclasses.replace(config, seed=seed)
+        check_ranges(config, "--seed")
     out_dir = Path(out_dir)
     commit = code_version()
     tasks = [(str(p), i + 1, generator, config, out_dir, record_dir, commit) for i, p in enumerate(scenes)]

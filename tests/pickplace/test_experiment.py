@@ -76,6 +76,22 @@ def test_resume_adds_nothing(smoke_run, repo):
     assert len((out / "attempts.jsonl").read_text().splitlines()) == len(rows)
 
 
+def test_a_results_folder_holds_one_experiment_seed(smoke_run, repo, tmp_path):
+    import shutil
+
+    out, rows = smoke_run
+    copy = tmp_path / "antipodal"
+    shutil.copytree(out, copy)
+    experiment = repo / "scenarios" / "experiment_smoke.yaml"
+    base = load_experiment(experiment)[0].seed
+    assert run_experiment(experiment, "antipodal", copy, executor="serial", seed=base) == rows
+    with pytest.raises(ValueError, match=f"another experiment seed than {base + 1}.*use another results folder"):
+        run_experiment(experiment, "antipodal", copy, executor="serial", seed=base + 1)
+    with pytest.raises(ScenarioError, match="--seed.*seed.*-1"):
+        run_experiment(experiment, "antipodal", tmp_path / "new", executor="serial", seed=-1)
+    assert read_results(copy / "attempts.jsonl") == rows
+
+
 def test_summary_and_report(smoke_run, repo):
     out, rows = smoke_run
     summary = summarize(rows, {"smoke": ["tomato_soup_can", "sugar_box"]})
