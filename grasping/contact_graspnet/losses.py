@@ -192,11 +192,13 @@ def direction_loss(out: ContactGraspNetOutput, targets: GraspTargets) -> Tensor:
 
 def contact_graspnet_loss(out: ContactGraspNetOutput, targets: GraspTargets,
                           weights: LossWeights = LossWeights(), cloud: Tensor | None = None) -> dict[str, Tensor]:
-    """{"score", "add_s", "width", ["direction",] "good", ["clear",] "total"}: the terms and their weighted sum;
-    ``good``, not part of the total, is the fraction of positive points whose predicted grasp counts as good
-    (:func:`good_grasps` at ``grasp_tolerance``): how well the network places its own grasps; with the input
-    ``cloud`` (B, N, 3), ``clear`` is the fraction that are good with the hand clear of the cloud (the score's
-    labels for ``score_target="clear"``, which needs the cloud)."""
+    """{"score", "add_s", "width", ["direction",] "good", "top1_good", ["clear", "top1_clear",] "total"}: the
+    terms and their weighted sum; ``good``, not part of the total, is the fraction of positive points whose
+    predicted grasp counts as good (:func:`good_grasps` at ``grasp_tolerance``): how well the network places its
+    own grasps; with the input ``cloud`` (B, N, 3), ``clear`` is the fraction that are good with the hand clear
+    of the cloud (the score's labels for ``score_target="clear"``, which needs the cloud). ``top1_good`` and
+    ``top1_clear``: the fraction of clouds whose highest-scored point's grasp is good (and clear): what the
+    network alone offers first."""
     tolerance = weights.grasp_tolerance or LossWeights.grasp_tolerance
     good_points = good_grasps(out, targets, tolerance)
     n_positive = targets.positive.sum().clamp_min(1)
@@ -218,6 +220,9 @@ def contact_graspnet_loss(out: ContactGraspNetOutput, targets: GraspTargets,
         total = total + weights.direction * terms["direction"]
     terms["total"] = total
     terms["good"] = good.to(total.dtype)
+    best = out.score_logits.argmax(dim=1, keepdim=True)  # (B, 1) each cloud's highest-scored point
+    terms["top1_good"] = good_points.gather(1, best).float().mean().to(total.dtype)
     if clear_points is not None:
         terms["clear"] = (clear_points.sum() / n_positive).to(total.dtype)
+        terms["top1_clear"] = clear_points.gather(1, best).float().mean().to(total.dtype)
     return terms

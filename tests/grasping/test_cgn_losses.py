@@ -165,6 +165,14 @@ def test_grasp_score_target_labels_only_good_grasps():
     paper = contact_graspnet_loss(bad_out, targets)
     assert paper["score"].item() < 1e-6 and paper["good"].item() == 0.0  # the paper's target ignores the pose
     assert contact_graspnet_loss(good_out, targets)["good"].item() == 1.0  # which every run logs
+    assert contact_graspnet_loss(good_out, targets)["top1_good"].item() == 1.0
+    assert contact_graspnet_loss(bad_out, targets)["top1_good"].item() == 0.0
+    # the highest score on a negative point: the network's first grasp is not good, whatever the others are
+    first_negative = torch.where(positive, 10.0, -20.0)
+    first_negative[0, int(torch.nonzero(~positive[0])[0, 0])] = 30.0
+    mixed = contact_graspnet_loss(_output(points, z1, z2, first_negative, width_logits), targets)
+    assert mixed["good"].item() == 1.0 and mixed["top1_good"].item() == pytest.approx(
+        1 - 1 / positive.shape[0])
 
 
 @settings(max_examples=60, deadline=None)
@@ -200,6 +208,7 @@ def test_clear_score_target_labels_only_grasps_whose_hand_misses_the_cloud():
     clear = LossWeights(score_target="clear", grasp_tolerance=0.01)
     free = contact_graspnet_loss(out, targets, clear, cloud=far)
     assert free["clear"].item() == free["good"].item() == 1.0 and free["score"].item() < 1e-6
+    assert free["top1_clear"].item() == 1.0
     hit = good_grasps(out, targets, 0.01, cloud=in_pad(0.005))
     assert not hit[0, i] and hit.sum() >= 1
     assert good_grasps(out, targets, 0.01, cloud=in_pad(0.0005))[0, i]  # within the noise margin
