@@ -256,6 +256,29 @@ def evaluate_loss(model: ContactGraspNet, views: SceneViews, indices: list[int],
     return {k: v / max(1, len(indices)) for k, v in sums.items()}
 
 
+def validation_views(cfg: dict) -> tuple[SceneViews, list[int]]:
+    """The validation data of ``cfg`` and the ``data.val_views`` views of it that training validates on (drawn
+    once, seeded: the same views for every run and checkpoint)."""
+    views = SceneViews(cfg["data"]["val"], cfg["data"]["max_open_files"])
+    vr = np.random.default_rng(777)
+    return views, sorted(vr.choice(len(views), min(cfg["data"]["val_views"], len(views)), replace=False))
+
+
+def validate(checkpoint: str | Path, cfg: dict) -> dict:
+    """The loss terms (evaluate_loss, with cfg's loss settings) of the network in ``checkpoint`` on cfg's
+    validation views, with the checkpoint's step and the number of views."""
+    cfg = checked_train_config(cfg).to_dict()
+    if not cfg["data"].get("val"):
+        raise ValueError("data.val: expected a validation dataset folder to evaluate on, got none")
+    device = resolve_device(cfg["device"])
+    if cfg["threads"]:
+        torch.set_num_threads(int(cfg["threads"]))
+    model = load_checkpoint(ContactGraspNet, Path(checkpoint), map_location=device)
+    views, idx = validation_views(cfg)
+    terms = evaluate_loss(model, views, idx, cfg, device)
+    return {"checkpoint": str(checkpoint), "step": loaded_step(Path(checkpoint)), "views": len(idx), **terms}
+
+
 def train(cfg: dict, restart: bool = False, progress: bool = True, max_steps: int | None = None) -> dict:
     """Run (or resume) the training described by ``cfg`` (load_config's dict, or a TrainConfig); returns a
     summary dict."""
@@ -296,9 +319,7 @@ def train(cfg: dict, restart: bool = False, progress: bool = True, max_steps: in
     views = SceneViews(cfg["data"]["train"], cfg["data"]["max_open_files"])
     val_views, val_idx = None, []
     if cfg["data"].get("val"):
-        val_views = SceneViews(cfg["data"]["val"], cfg["data"]["max_open_files"])
-        vr = np.random.default_rng(777)
-        val_idx = sorted(vr.choice(len(val_views), min(cfg["data"]["val_views"], len(val_views)), replace=False))
+        val_views, val_idx = validation_views(cfg)
     weights = loss_weights(cfg)
     roll_deg = float(cfg["data"]["roll_deg"])
     total = cfg["optim"]["iterations"] if max_steps is None else min(cfg["optim"]["iterations"], step + max_steps)
@@ -438,6 +459,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--init", help="start from this checkpoint's weights, e.g. to fine-tune the shipped network "
                                   "on your objects (overrides the config's init)")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--evaluate", metavar="CHECKPOINT",
+                   help="train nothing: print the config's loss terms of CHECKPOINT (network in eval mode) on "
+                        "--val-views views of the validation data, as JSON")
+    p.add_argument("--val-views", type=int, help="validation views (overrides data.val_views)")
     a = p.parse_args(argv)
     over: dict[str, Any] = {}
     if a.out:
@@ -455,6 +480,11 @@ def main(argv: list[str] | None = None) -> int:
         cfg["data"]["val"] = None if a.val_data == "none" else a.val_data
     if a.init:
         cfg["init"] = a.init
+    if a.val_views is not None:
+        cfg["data"]["val_views"] = a.val_views
+    if a.evaluate:
+        print(json.dumps(validate(a.evaluate, cfg), indent=1))
+        return 0
     summary = train(cfg, restart=a.restart, progress=not a.no_progress, max_steps=a.max_steps)
     print(json.dumps(summary, default=float))
     return 0

@@ -219,3 +219,22 @@ def test_several_dataset_folders_are_one_training_set(dataset, tmp_path):
     cfg = _config(tmp_path / "run", dataset, 3)
     cfg["data"]["train"] = [str(dataset), str(dataset)]
     assert T.train(cfg, progress=False)["step"] == 3
+
+
+def test_evaluate_a_checkpoint_on_the_validation_views_training_logs(dataset, tmp_path, capsys):
+    out = tmp_path / "run"
+    cfg = _config(out, dataset, 5)
+    cfg["data"]["val"], cfg["data"]["val_views"], cfg["val_every"] = str(dataset), 2, 5
+    T.train(cfg, progress=False)
+    logged = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()][-1]
+    got = T.validate(out / "checkpoint_last.pt", cfg)
+    assert (got["step"], got["views"]) == (5, 2)
+    for key in ("total", "score", "good", "top1_good", "clear", "top1_clear"):
+        assert got[key] == pytest.approx(logged[f"val_{key}"], rel=1e-5, abs=1e-7), key
+    assert T.main(["--config", str(T.REPO / "grasping" / "configs" / "tiny.yaml"), "--evaluate",
+                   str(out / "checkpoint_last.pt"), "--val-data", str(dataset), "--val-views", "2"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed["total"] == pytest.approx(got["total"], rel=1e-5) and printed["views"] == 2
+    cfg["data"]["val"] = None
+    with pytest.raises(ValueError, match="data.val: expected a validation dataset"):
+        T.validate(out / "checkpoint_last.pt", cfg)
