@@ -153,20 +153,32 @@ def good_grasps(out: ContactGraspNetOutput, targets: GraspTargets, tolerance: fl
     ``tolerance`` (m, mean control-point distance) of a positive label grasp of its cloud and opens, at
     ``gripper.COMMAND_MARGIN`` beyond its width, at least to that label grasp's width; given the input
     ``cloud`` (B, N, 3), also with its hand at that opening clear of the cloud's points (:func:`hand_clear`)."""
-    good = torch.zeros_like(targets.positive)
+    near, opens = own_grasp_quality(out, targets, tolerance)
+    good = near & opens
+    for i in range(out.z1.shape[0]):
+        ok = good[i].clone()
+        if cloud is not None and ok.any():
+            X_pred, widths = _own_grasps(out, i, ok)
+            openings = (widths + gripper.COMMAND_MARGIN).clamp_max(gripper.MAX_OPENING)
+            good[i, ok] = hand_clear(X_pred, openings, cloud[i].to(X_pred.dtype))
+    return good
+
+
+@torch.no_grad()
+def own_grasp_quality(out: ContactGraspNetOutput, targets: GraspTargets, tolerance: float) -> tuple[Tensor, Tensor]:
+    """(near (B, M), opens (B, M)) bool at the positive points (False elsewhere): the network's own grasp there
+    (most confident width bin) lies within ``tolerance`` (m, mean control-point distance) of a positive label
+    grasp of its cloud; its width + ``gripper.COMMAND_MARGIN`` reaches the width of that nearest label grasp."""
+    near, opens = torch.zeros_like(targets.positive), torch.zeros_like(targets.positive)
     for i in range(out.z1.shape[0]):
         pos = targets.positive[i]
         if not pos.any():
             continue
         X_pred, widths = _own_grasps(out, i, pos)
         distance, j = _nearest_label(X_pred, targets.X[i, pos].to(X_pred.dtype)).min(dim=1)
-        opens = widths + gripper.COMMAND_MARGIN >= targets.widths[i, pos].to(X_pred.dtype)[j]
-        ok = (distance < tolerance) & opens
-        if cloud is not None and ok.any():
-            openings = (widths[ok] + gripper.COMMAND_MARGIN).clamp_max(gripper.MAX_OPENING)
-            ok[ok.clone()] = hand_clear(X_pred[ok], openings, cloud[i].to(X_pred.dtype))
-        good[i, pos] = ok
-    return good
+        near[i, pos] = distance < tolerance
+        opens[i, pos] = widths + gripper.COMMAND_MARGIN >= targets.widths[i, pos].to(X_pred.dtype)[j]
+    return near, opens
 
 
 def width_loss(width_logits: Tensor, targets: GraspTargets) -> Tensor:
@@ -192,15 +204,17 @@ def direction_loss(out: ContactGraspNetOutput, targets: GraspTargets) -> Tensor:
 
 def contact_graspnet_loss(out: ContactGraspNetOutput, targets: GraspTargets,
                           weights: LossWeights = LossWeights(), cloud: Tensor | None = None) -> dict[str, Tensor]:
-    """{"score", "add_s", "width", ["direction",] "good", "top1_good", ["clear", "top1_clear",] "total"}: the
-    terms and their weighted sum; ``good``, not part of the total, is the fraction of positive points whose
-    predicted grasp counts as good (:func:`good_grasps` at ``grasp_tolerance``): how well the network places its
-    own grasps; with the input ``cloud`` (B, N, 3), ``clear`` is the fraction that are good with the hand clear
+    """{"score", "add_s", "width", ["direction",] "good", "near", "opens", "top1_good", ["clear", "top1_clear",]
+    "total"}: the terms and their weighted sum; ``good``, not part of the total, is the fraction of positive
+    points whose predicted grasp counts as good (:func:`good_grasps` at ``grasp_tolerance``): how well the network
+    places its own grasps, ``near`` and ``opens`` the fractions meeting each of its two conditions
+    (:func:`own_grasp_quality`); with the input ``cloud`` (B, N, 3), ``clear`` is the fraction that are good with the hand clear
     of the cloud (the score's labels for ``score_target="clear"``, which needs the cloud). ``top1_good`` and
     ``top1_clear``: the fraction of clouds whose highest-scored point's grasp is good (and clear): what the
     network alone offers first."""
     tolerance = weights.grasp_tolerance or LossWeights.grasp_tolerance
-    good_points = good_grasps(out, targets, tolerance)
+    near_points, opens_points = own_grasp_quality(out, targets, tolerance)
+    good_points = near_points & opens_points
     n_positive = targets.positive.sum().clamp_min(1)
     good = good_points.sum() / n_positive
     clear_points = None
@@ -220,6 +234,8 @@ def contact_graspnet_loss(out: ContactGraspNetOutput, targets: GraspTargets,
         total = total + weights.direction * terms["direction"]
     terms["total"] = total
     terms["good"] = good.to(total.dtype)
+    terms["near"] = (near_points.sum() / n_positive).to(total.dtype)
+    terms["opens"] = (opens_points.sum() / n_positive).to(total.dtype)
     best = out.score_logits.argmax(dim=1, keepdim=True)  # (B, 1) each cloud's highest-scored point
     terms["top1_good"] = good_points.gather(1, best).float().mean().to(total.dtype)
     if clear_points is not None:

@@ -166,6 +166,14 @@ def test_grasp_score_target_labels_only_good_grasps():
     assert paper["score"].item() < 1e-6 and paper["good"].item() == 0.0  # the paper's target ignores the pose
     assert contact_graspnet_loss(good_out, targets)["good"].item() == 1.0  # which every run logs
     assert contact_graspnet_loss(good_out, targets)["top1_good"].item() == 1.0
+    assert contact_graspnet_loss(good_out, targets)["near"].item() == contact_graspnet_loss(
+        good_out, targets)["opens"].item() == 1.0
+    wrong_pose = contact_graspnet_loss(bad_out, targets)
+    assert wrong_pose["near"].item() == 0.0 and wrong_pose["opens"].item() > 0.9  # the pose fails, the widths hold
+    narrow = contact_graspnet_loss(_output(points, z1, z2, logits, torch.full_like(width_logits, -20.0).index_fill(
+        -1, torch.tensor([0]), 20.0)), targets)  # every width the first bin (4 mm)
+    wide = targets.widths[targets.positive] > gripper.WIDTH_BIN_VALUES[0] + gripper.COMMAND_MARGIN
+    assert narrow["opens"].item() == pytest.approx(1 - wide.float().mean().item())
     assert contact_graspnet_loss(bad_out, targets)["top1_good"].item() == 0.0
     # the highest score on a negative point: the network's first grasp is not good, whatever the others are
     first_negative = torch.where(positive, 10.0, -20.0)
