@@ -4,6 +4,7 @@
     python -m grasping.data.generate scenes --split train --objects 1000 --count 2000 --views 4 \\
         --out .cache/grasping/datasets/train [--workers 2]
     python -m grasping.data.generate physics --split train --objects 40 --grasps 6   # label vs Drake
+    python -m grasping.data.generate label-stats --data .cache/grasping/datasets/train   # widths by family
 
 Your own objects: import a folder of closed meshes (OBJ, STL, PLY, ...; ``--scale 0.001`` for millimetres),
 annotate them, and build scenes from them (alone, or with ``--objects N`` procedural ones as well):
@@ -118,6 +119,23 @@ def cmd_physics(a) -> int:
     return 0
 
 
+def cmd_label_stats(a) -> int:
+    from grasping.data.scenes import label_width_stats
+
+    stats = label_width_stats(a.data, a.scenes)
+    if a.json:
+        print(json.dumps(stats, indent=1))
+        return 0
+    print(f"{stats['folder']}: {stats['scenes']} scenes; positive points by object family, the share of each in the "
+          "first width bin (< 7.9 mm) and their median contact width")
+    rows = [("all", stats["all"])] + sorted(stats["families"].items(), key=lambda kv: -kv[1]["positives"])
+    total = max(1, stats["all"]["positives"])
+    for name, s in rows:
+        print(f"{name:14s} {s['positives']:8d} ({100 * s['positives'] / total:5.1f} %)  first bin "
+              f"{100 * s['bin_fraction'][0]:5.1f} %  median {1000 * (s['median_width'] or 0.0):5.1f} mm")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m grasping.data.generate", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -156,11 +174,15 @@ def main(argv: list[str] | None = None) -> int:
             s.add_argument("--objects", type=int, default=40)
             s.add_argument("--grasps", type=int, default=6, help="positives and as many negatives per object")
             s.add_argument("--out", default=None)
+    stats = sub.add_parser("label-stats", help="contact widths of a dataset's positive points by object family")
+    stats.add_argument("--data", required=True, help="dataset folder (scene_*.npz)")
+    stats.add_argument("--scenes", type=int, default=None, help="the first N scenes (default: all)")
+    stats.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
     np.set_printoptions(precision=4)
     try:
         return {"import-meshes": cmd_import_meshes, "annotate": cmd_annotate, "scenes": cmd_scenes,
-                "physics": cmd_physics}[a.cmd](a)
+                "physics": cmd_physics, "label-stats": cmd_label_stats}[a.cmd](a)
     except WorkerDied as e:  # what finished is cached; a rerun goes on from there
         print(f"error: {e}", file=sys.stderr)
         return 1

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import ConvexHull, cKDTree
 
+from grasping import gripper
 from grasping.data import labels as lab
 from grasping.data import render
 from grasping.data.annotate import (
@@ -337,6 +338,34 @@ def dataset_pool(split: str, n_objects: int, cache: str | Path = DEFAULT_CACHE, 
     if meshes:
         ids += imported_mesh_ids(mesh_dir(cache))
     return [oid for oid in ids if not annotated_only or annotation_path(oid, cache).is_file()]
+
+
+def label_width_stats(folder: str | Path, n_scenes: int | None = None) -> dict:
+    """Contact widths of the positive points of a dataset folder's views (its first ``n_scenes`` scenes; None:
+    all), by object family (the last part of an object id: cup, box, ...): per family the number of positive
+    points, the fraction in each width bin (gripper.WIDTH_BIN_EDGES) and the median width (m); ``all``: the
+    same over every positive point."""
+    files = sorted(p for p in Path(folder).glob("scene_*.npz") if ".tmp" not in p.name)[:n_scenes]
+    if not files:
+        raise FileNotFoundError(f"{folder}: no scene files")
+    widths: dict[str, list[np.ndarray]] = {}
+    for f in files:
+        with np.load(f) as d:
+            ids, offsets, segments = d["object_ids"], d["pos_offsets"], d["segments"]
+            for v in range(len(offsets) - 1):
+                index, w = d["pos_index"][offsets[v]:offsets[v + 1]], d["pos_width"][offsets[v]:offsets[v + 1]]
+                seg = segments[v][index]
+                for k in np.unique(seg[seg >= 1]):
+                    widths.setdefault(str(ids[k - 1]).rsplit("-", 1)[-1], []).append(w[seg == k])
+
+    def summary(w: np.ndarray) -> dict:
+        counts = np.histogram(np.clip(w, 0.0, gripper.MAX_OPENING - 1e-9), gripper.WIDTH_BIN_EDGES)[0]
+        return {"positives": int(len(w)), "bin_fraction": [round(float(c) / max(1, len(w)), 4) for c in counts],
+                "median_width": float(np.median(w)) if len(w) else None}
+
+    families = {k: summary(np.concatenate(v)) for k, v in sorted(widths.items())}
+    every = np.concatenate([np.concatenate(v) for v in widths.values()]) if widths else np.zeros(0)
+    return {"folder": str(folder), "scenes": len(files), "all": summary(every), "families": families}
 
 
 def generate_dataset(out: Path, split: str = "train", n_objects: int = 1000, n_scenes: int = 1000,

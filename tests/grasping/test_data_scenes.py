@@ -208,3 +208,26 @@ def test_scenes_annotate_missing_objects_and_match_annotating_first(tmp_path):
     assert sorted(a.files) == sorted(b.files)
     for key in a.files:
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
+def test_label_width_stats_count_every_positive_point_by_family(tiny, capsys):
+    from grasping.data.generate import main as generate
+    from grasping.data.scenes import label_width_stats
+
+    folder = tiny[0]
+    stats = label_width_stats(folder)
+    with np.load(sorted(folder.glob("scene_*.npz"))[0]) as d:
+        on_objects = (d["segments"][np.repeat(np.arange(len(d["points"])), np.diff(d["pos_offsets"])),
+                                    d["pos_index"]] >= 1)
+        widths = d["pos_width"][on_objects]
+        families = {str(o).rsplit("-", 1)[-1] for o in d["object_ids"]}
+    assert stats["scenes"] == 1 and stats["all"]["positives"] == len(widths) > 0
+    assert sum(f["positives"] for f in stats["families"].values()) == len(widths)
+    assert set(stats["families"]) <= families
+    assert sum(stats["all"]["bin_fraction"]) == pytest.approx(1.0, abs=1e-3)
+    assert stats["all"]["bin_fraction"][0] == pytest.approx((widths < gripper.WIDTH_BIN_EDGES[1]).mean(), abs=1e-4)
+    assert stats["all"]["median_width"] == pytest.approx(float(np.median(widths)))
+    assert generate(["label-stats", "--data", str(folder)]) == 0
+    assert "first bin" in capsys.readouterr().out
+    with pytest.raises(FileNotFoundError, match="no scene files"):
+        label_width_stats(folder / "missing")
