@@ -41,10 +41,6 @@ class ModelSection:
         _require(self.head_dropout is None or (_finite(self.head_dropout) and 0 <= self.head_dropout < 1),
                  "model.head_dropout", "a number in [0, 1)", self.head_dropout)
 
-    def overrides(self) -> dict:
-        """The fields given (not None), as ContactGraspNetConfig fields."""
-        return {k: v for k, v in dataclasses.asdict(self).items() if k != "preset" and v is not None}
-
 
 @dataclass
 class DataSection:

@@ -155,9 +155,16 @@ def good_grasps(out: ContactGraspNetOutput, targets: GraspTargets, tolerance: fl
     ``cloud`` (B, N, 3), also with its hand at that opening clear of the cloud's points (:func:`hand_clear`)."""
     near, opens = own_grasp_quality(out, targets, tolerance)
     good = near & opens
+    return good if cloud is None else _clear_of_cloud(out, good, cloud)
+
+
+def _clear_of_cloud(out: ContactGraspNetOutput, good: Tensor, cloud: Tensor) -> Tensor:
+    """``good`` (B, M) bool, keeping only the points whose own grasp's hand, at its width + COMMAND_MARGIN, is
+    clear of the input ``cloud`` (B, N, 3) (:func:`hand_clear`)."""
+    good = good.clone()
     for i in range(out.z1.shape[0]):
         ok = good[i].clone()
-        if cloud is not None and ok.any():
+        if ok.any():
             X_pred, widths = _own_grasps(out, i, ok)
             openings = (widths + gripper.COMMAND_MARGIN).clamp_max(gripper.MAX_OPENING)
             good[i, ok] = hand_clear(X_pred, openings, cloud[i].to(X_pred.dtype))
@@ -219,7 +226,7 @@ def contact_graspnet_loss(out: ContactGraspNetOutput, targets: GraspTargets,
     good = good_points.sum() / n_positive
     clear_points = None
     if cloud is not None:
-        clear_points = good_grasps(out, targets, tolerance, cloud)
+        clear_points = _clear_of_cloud(out, good_points, cloud)
     elif weights.score_target == "clear":
         raise ValueError("loss.score_target 'clear' needs the input cloud (contact_graspnet_loss(..., cloud=))")
     score_labels = {"grasp": good_points, "clear": clear_points}.get(weights.score_target, targets.positive)
