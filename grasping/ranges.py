@@ -45,3 +45,23 @@ def check_ranges(config, where: str = "") -> None:
                 raise ValueError(f"{at}: expected a finite number, got {item!r}")
             if not rng.admits(item):
                 raise ValueError(f"{at}: expected {rng.describe()}, got {item!r}")
+
+
+def non_finite(value, where: str = "", limit: int = 200_000) -> list[str]:
+    """One message per NaN or infinite number in the nested mappings and lists of ``value`` (as a YAML or
+    JSON file reads), each naming its key (``where`` prefixes them); a Drake ``_tag`` key is skipped. Past
+    ``limit`` values (YAML aliases can expand a short file into billions) it stops with a message saying so."""
+    errors, stack, seen = [], [(value, where)], 0
+    while stack:
+        item, at = stack.pop()
+        seen += 1
+        if seen > limit:
+            errors.append(f"more than {limit} values once YAML aliases are expanded; write the values out")
+            break
+        if isinstance(item, float) and not math.isfinite(item):
+            errors.append(f"{at or 'value'}: expected a finite number, got {item!r}")
+        elif isinstance(item, dict):
+            stack.extend((v, f"{at + '.' if at else ''}{k}") for k, v in reversed(item.items()) if k != "_tag")
+        elif isinstance(item, (list, tuple)):
+            stack.extend((v, f"{at}[{i}]") for i, v in reversed(list(enumerate(item))))
+    return errors

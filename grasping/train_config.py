@@ -7,14 +7,15 @@ No ``from __future__ import annotations`` here: ``yaml_load_typed`` reads the an
 
 import dataclasses
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import List, Optional
+from typing import ClassVar, Dict, List, Optional
 
 from pydrake.common.yaml import yaml_load_typed
 
 from grasping.contact_graspnet.losses import LossWeights
+from grasping.contact_graspnet.model import MAX_POINTS, MAX_WIDTH
+from grasping.ranges import Range, check_ranges, non_finite
 
 
 def _require(ok: bool, key: str, expected: str, value) -> None:
@@ -22,29 +23,31 @@ def _require(ok: bool, key: str, expected: str, value) -> None:
         raise ValueError(f"{key}: expected {expected}, got {value!r}")
 
 
-def _finite(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+BIG = 10**9
+"""Upper bound of the counts that have no natural one (iterations, steps between logs, ...)."""
 
 
 @dataclass
 class ModelSection:
     """The network: a preset of grasping.train.PRESETS and optional overrides of its scalar fields."""
+    RANGES: ClassVar[Dict[str, Range]] = {"n_points": Range(1, MAX_POINTS), "head_hidden": Range(1, MAX_WIDTH),
+                                          "head_dropout": Range(0.0, 1.0)}
     preset: str = "cpu_small"
     n_points: Optional[int] = None  # input points per forward pass
     head_hidden: Optional[int] = None  # width of the heads' hidden layer
     head_dropout: Optional[float] = None  # dropout before the heads' last layer
 
     def __post_init__(self):
-        _require(self.n_points is None or self.n_points >= 1, "model.n_points", "an integer >= 1", self.n_points)
-        _require(self.head_hidden is None or self.head_hidden >= 1, "model.head_hidden", "an integer >= 1",
-                 self.head_hidden)
-        _require(self.head_dropout is None or (_finite(self.head_dropout) and 0 <= self.head_dropout < 1),
-                 "model.head_dropout", "a number in [0, 1)", self.head_dropout)
+        check_ranges(self, "model.")
+        _require(self.head_dropout is None or self.head_dropout < 1, "model.head_dropout", "a number in [0, 1)",
+                 self.head_dropout)  # half-open: a dropout of 1 zeroes every feature
 
 
 @dataclass
 class DataSection:
     """Dataset folders (grasping.data.scenes), relative to the repository or absolute."""
+    RANGES: ClassVar[Dict[str, Range]] = {"val_views": Range(1, BIG), "max_open_files": Range(1, 100_000),
+                                          "roll_deg": Range(0.0, 180.0, "degrees")}
     train: List[str] = field(default_factory=lambda: [".cache/grasping/datasets/train"])  # one or more
     val: Optional[str] = None  # None: no validation
     val_views: int = 16  # validation views, drawn once
@@ -54,16 +57,16 @@ class DataSection:
     def __post_init__(self):
         _require(len(self.train) >= 1 and all(isinstance(f, str) and f for f in self.train), "data.train",
                  "one or more dataset folders", self.train)
-        _require(self.val_views >= 1, "data.val_views", "an integer >= 1", self.val_views)
-        _require(self.max_open_files >= 1, "data.max_open_files", "an integer >= 1", self.max_open_files)
-        _require(_finite(self.roll_deg) and 0 <= self.roll_deg <= 180, "data.roll_deg", "0 .. 180 degrees",
-                 self.roll_deg)
+        check_ranges(self, "data.")
 
 
 @dataclass
 class OptimSection:
     """Adam with a learning rate constant for the first ``decay_start`` fraction of the iterations, then
     decaying exponentially to ``lr_final``; ``lr`` 0 (and ``lr_final`` 0): no step changes the weights."""
+    RANGES: ClassVar[Dict[str, Range]] = {
+        "batch_size": Range(1, 4096), "iterations": Range(1, BIG), "lr": Range(0.0, 1.0), "lr_final": Range(0.0, 1.0),
+        "decay_start": Range(0.0, 1.0), "weight_decay": Range(0.0, 1.0), "grad_clip": Range(0.0, 1e6)}
     batch_size: int = 1
     iterations: int = 10000
     lr: float = 1e-3
@@ -73,24 +76,19 @@ class OptimSection:
     grad_clip: float = 10.0  # gradient norm clip, 0: none
 
     def __post_init__(self):
-        _require(self.batch_size >= 1, "optim.batch_size", "an integer >= 1", self.batch_size)
-        _require(self.iterations >= 1, "optim.iterations", "an integer >= 1", self.iterations)
-        _require(_finite(self.lr) and self.lr >= 0, "optim.lr", "a finite number >= 0", self.lr)
+        check_ranges(self, "optim.")
         if self.lr == 0:  # no steps at all (the weights stay as they start)
             _require(self.lr_final == 0, "optim.lr_final", "0 when optim.lr is 0", self.lr_final)
         else:  # an exponential decay cannot reach 0
-            _require(_finite(self.lr_final) and self.lr_final > 0, "optim.lr_final", "a finite number > 0",
-                     self.lr_final)
-        _require(_finite(self.decay_start) and 0 <= self.decay_start <= 1, "optim.decay_start", "a fraction in [0, 1]",
-                 self.decay_start)
-        for name in ("weight_decay", "grad_clip"):
-            value = getattr(self, name)
-            _require(_finite(value) and value >= 0, f"optim.{name}", "a finite number >= 0", value)
+            _require(self.lr_final > 0, "optim.lr_final", "> 0 when optim.lr is > 0", self.lr_final)
 
 
 @dataclass
 class TrainConfig:
     """A training run (grasping/configs/*.yaml)."""
+    RANGES: ClassVar[Dict[str, Range]] = {
+        "seed": Range(0, 2**32 - 1), "threads": Range(0, 1024), "log_every": Range(1, BIG), "val_every": Range(1, BIG),
+        "checkpoint_every": Range(1, BIG), "keep_every": Range(0, BIG)}
     name: str = "run"
     seed: int = 0
     device: str = "auto"  # cpu, cuda, cuda:N or auto
@@ -113,25 +111,10 @@ class TrainConfig:
         _require(bool(self.name), "name", "a non-empty run name", self.name)
         _require(self.device == "auto" or self.device == "cpu" or self.device.startswith("cuda"), "device",
                  "auto, cpu or cuda[:N]", self.device)
-        _require(self.threads >= 0, "threads", "an integer >= 0", self.threads)
-        for name in ("log_every", "val_every", "checkpoint_every"):
-            _require(getattr(self, name) >= 1, name, "an integer >= 1", getattr(self, name))
-        _require(self.keep_every >= 0, "keep_every", "an integer >= 0", self.keep_every)
+        check_ranges(self)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
-
-
-def _check_finite(data, key: str = "") -> None:
-    """Raises naming the first NaN or infinite number in the nested mapping ``data``."""
-    if isinstance(data, dict):
-        for k, v in data.items():
-            _check_finite(v, f"{key}.{k}" if key else str(k))
-    elif isinstance(data, (list, tuple)):
-        for i, v in enumerate(data):
-            _check_finite(v, f"{key}[{i}]")
-    elif isinstance(data, float) and not math.isfinite(data):
-        raise ValueError(f"{key}: expected a finite number, got {data!r}")
 
 
 def _loaded(data: dict, where: str) -> TrainConfig:
@@ -142,7 +125,9 @@ def _loaded(data: dict, where: str) -> TrainConfig:
     if isinstance(section, dict) and isinstance(section.get("train"), str):
         data = {**data, "data": {**section, "train": [section["train"]]}}  # one folder: a list of one
     try:
-        _check_finite(data)
+        errors = non_finite(data)
+        if errors:
+            raise ValueError(errors[0])
         loaded = yaml_load_typed(schema=TrainConfig, data=json.dumps(data, allow_nan=False))
         return dataclasses.replace(loaded)  # __post_init__ on the loaded values
     except (RuntimeError, ValueError, TypeError) as exc:

@@ -35,7 +35,7 @@ from pydrake.visualization import VisualizationConfig
 
 from grasping.contact_graspnet.settings import InferenceOverrides
 from grasping.gripper import COMMAND_MARGIN
-from grasping.ranges import Range
+from grasping.ranges import Range, non_finite
 from pickplace.objects import check_model_file, check_object_model
 from pickplace.reasoning import ReasoningConfig
 
@@ -361,24 +361,6 @@ def _type_name(tp) -> str:
     return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
 
 
-def _check_finite(value, where: str, errors: list[str], budget: list[int]) -> None:
-    """Appends to `errors` every NaN or infinite number in the raw YAML `value` (no field of a scenario takes
-    one: `.inf` would never end, `.nan` passes every `x <= 0` check); stops past MAX_YAML_VALUES values."""
-    stack = [(value, where)]
-    while stack:
-        item, at = stack.pop()
-        budget[0] -= 1
-        if budget[0] < 0:
-            errors.append(f"more than {MAX_YAML_VALUES} values once YAML aliases are expanded; write the values out")
-            return
-        if isinstance(item, float) and not math.isfinite(item):
-            errors.append(f"{at or 'value'}: expected a finite number, got {item!r}")
-        elif isinstance(item, dict):
-            stack.extend((v, f"{at + '.' if at else ''}{k}") for k, v in item.items() if k != "_tag")
-        elif isinstance(item, list):
-            stack.extend((v, f"{at}[{i}]") for i, v in enumerate(item))
-
-
 def _check(value, tp, where: str, errors: list[str]) -> None:
     """Appends to `errors` a message per mismatch between raw YAML `value` and type `tp`."""
     origin = typing.get_origin(tp)
@@ -459,8 +441,8 @@ def load_typed_yaml(path: str | Path, schema, what: str = "scenario"):
         raise ScenarioError(f"{path}: not valid here: nested too deeply (a {what} is a few levels deep)") from None
     if not isinstance(raw, dict):
         raise ScenarioError(f"{path}: expected a mapping of {what} keys at the top level, got {raw!r}"[:300])
-    errors: list[str] = []
-    _check_finite(raw, "", errors, [MAX_YAML_VALUES])
+    # No field of a scenario takes NaN or inf: `.inf` would never end, `.nan` passes every `x <= 0` check.
+    errors: list[str] = non_finite(raw, limit=MAX_YAML_VALUES)
     if errors:
         raise ScenarioError(f"{path}: " + "; ".join(errors[:5]))
     try:

@@ -75,9 +75,12 @@ def test_model_presets_and_config_errors():
     ({"optim": {"lr": float("nan")}}, r"optim\.lr: expected a finite number, got nan"),
     ({"loss": {"add_s": float("inf")}}, r"loss\.add_s: expected a finite number, got inf"),
     ({"optim": {"iterations": 2.5}}, "iterations"),
-    ({"optim": {"lr": -1.0}}, r"optim\.lr: expected a finite number >= 0, got -1\.0"),
-    ({"data": {"roll_deg": 200.0}}, r"data\.roll_deg: expected 0 \.\. 180 degrees, got 200\.0"),
-    ({"model": {"n_points": 0}}, r"model\.n_points: expected an integer >= 1, got 0"),
+    ({"optim": {"lr": -1.0}}, r"optim\.lr: expected >= 0 and <= 1, got -1\.0"),
+    ({"optim": {"lr": 1e-3, "lr_final": 0.0}}, r"optim\.lr_final: expected > 0 when optim\.lr is > 0, got 0\.0"),
+    ({"model": {"head_dropout": 1.0}}, r"model\.head_dropout: expected a number in \[0, 1\), got 1\.0"),
+    ({"keep_every": -1}, r"keep_every: expected >= 0 and <= 1000000000, got -1"),
+    ({"data": {"roll_deg": 200.0}}, r"data\.roll_deg: expected >= 0 and <= 180 degrees, got 200\.0"),
+    ({"model": {"n_points": 0}}, r"model\.n_points: expected >= 1 and <= 1000000, got 0"),
     ({"loss": {"score_target": "foo"}}, "loss.score_target: expected one of"),
     ({"device": "tpu"}, "device: expected auto, cpu or cuda"),
 ])
@@ -92,7 +95,7 @@ def test_a_bad_config_value_is_a_one_line_error_naming_the_file_and_key(tmp_path
 def test_a_config_edited_after_loading_is_checked_again_when_training_starts(tmp_path):
     cfg = T.load_config(T.REPO / "grasping" / "configs" / "tiny.yaml", {"out": str(tmp_path / "run")})
     cfg["optim"]["batch_size"] = 0
-    with pytest.raises(ValueError, match=r"optim\.batch_size: expected an integer >= 1, got 0"):
+    with pytest.raises(ValueError, match=r"optim\.batch_size: expected >= 1 and <= 4096, got 0"):
         T.train(cfg, progress=False)
     assert not (tmp_path / "run").exists()
 
