@@ -328,7 +328,7 @@ def train(cfg: dict, restart: bool = False, progress: bool = True, max_steps: in
     csv_path = out / "log.csv"
     fields = ["step", "time", "wall_s", "lr", "total", "score", "add_s", "width", "direction", "positives",
               "it_per_s", "val_total", "val_score", "val_add_s", "val_width", "good", "val_good", "clear", "val_clear",
-              "top1_good", "val_top1_good", "top1_clear", "val_top1_clear"]
+              "top1_good", "val_top1_good", "top1_clear", "val_top1_clear", "rank", "val_rank"]
     new_csv = not csv_path.is_file() or csv_path.stat().st_size == 0
     if not new_csv:  # a resumed run keeps the columns its log began with (log.jsonl holds every term)
         with open(csv_path, newline="") as f:

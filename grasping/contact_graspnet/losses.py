@@ -8,6 +8,10 @@ where some grasp exists. ``score_target="clear"`` asks in addition that the hand
 executor commands (its width + COMMAND_MARGIN), holds none of the input cloud's points (the network then learns
 to score down grasps whose fingers or palm would enter what it sees).
 
+The optional ``rank`` term (not in the paper) asks for what the network alone is used for, its highest-scored
+grasp: per cloud, minus the log of the softmax mass of the score logits on the points the score's target calls
+positive. The per-point BCE weighs every point alike; this term only moves the points that outrank the positives.
+
 All poses are X_CG in the network's input frame C (metres); see :mod:`.representation`.
 """
 
@@ -52,12 +56,13 @@ class LossWeights:
     add_s: float = 10.0
     width: float = 1.0
     direction: float = 0.0
+    rank: float = 0.0
     top_k: int = 512
     score_target: str = "contact"
     grasp_tolerance: float = 0.01
 
     def __post_init__(self):
-        for name in ("score", "add_s", "width", "direction", "grasp_tolerance"):
+        for name in ("score", "add_s", "width", "direction", "rank", "grasp_tolerance"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
                 raise ValueError(f"loss.{name}: expected a finite number >= 0, got {value!r}")
@@ -78,6 +83,17 @@ def score_loss(score_logits: Tensor, positive: Tensor, top_k: int) -> Tensor:
     """Mean of the top_k largest per-point binary cross-entropies of each cloud (B, M), over the batch."""
     bce = F.binary_cross_entropy_with_logits(score_logits, positive.to(score_logits.dtype), reduction="none")
     return bce.topk(min(top_k, bce.shape[-1]), dim=-1).values.mean()
+
+
+def rank_loss(score_logits: Tensor, positive: Tensor) -> Tensor:
+    """Mean over the clouds with a positive point of logsumexp(all logits) - logsumexp(positive logits), (B, M):
+    -log of the softmax probability that the highest-scored point is a positive; 0 when no cloud has one."""
+    has = positive.any(dim=1)
+    if not has.any():
+        return score_logits.sum() * 0.0
+    logits = score_logits[has]
+    on = logits.masked_fill(~positive[has], float("-inf"))
+    return (torch.logsumexp(logits, dim=1) - torch.logsumexp(on, dim=1)).mean()
 
 
 def control_points(X: Tensor, symmetric: bool = False) -> Tensor:
@@ -211,8 +227,8 @@ def direction_loss(out: ContactGraspNetOutput, targets: GraspTargets) -> Tensor:
 
 def contact_graspnet_loss(out: ContactGraspNetOutput, targets: GraspTargets,
                           weights: LossWeights = LossWeights(), cloud: Tensor | None = None) -> dict[str, Tensor]:
-    """{"score", "add_s", "width", ["direction",] "good", "near", "opens", "top1_good", ["clear", "top1_clear",]
-    "total"}: the terms and their weighted sum; ``good``, not part of the total, is the fraction of positive
+    """{"score", "add_s", "width", ["direction",] ["rank",] "good", "near", "opens", "top1_good", ["clear",
+    "top1_clear",] "total"}: the terms and their weighted sum; ``good``, not part of the total, is the fraction of positive
     points whose predicted grasp counts as good (:func:`good_grasps` at ``grasp_tolerance``): how well the network
     places its own grasps, ``near`` and ``opens`` the fractions meeting each of its two conditions
     (:func:`own_grasp_quality`); with the input ``cloud`` (B, N, 3), ``clear`` is the fraction that are good with the hand clear
@@ -239,6 +255,9 @@ def contact_graspnet_loss(out: ContactGraspNetOutput, targets: GraspTargets,
     if weights.direction:
         terms["direction"] = direction_loss(out, targets)
         total = total + weights.direction * terms["direction"]
+    if weights.rank:
+        terms["rank"] = rank_loss(out.score_logits, score_labels)
+        total = total + weights.rank * terms["rank"]
     terms["total"] = total
     terms["good"] = good.to(total.dtype)
     terms["near"] = (near_points.sum() / n_positive).to(total.dtype)

@@ -15,6 +15,7 @@ from grasping.contact_graspnet.losses import (
     control_points,
     good_grasps,
     hand_clear,
+    rank_loss,
     score_loss,
 )
 from grasping.contact_graspnet.model import ContactGraspNet, ContactGraspNetOutput
@@ -88,6 +89,29 @@ def test_score_loss_keeps_the_hardest_k():
     bce = torch.nn.functional.binary_cross_entropy_with_logits(logits, positive.float(), reduction="none")
     torch.testing.assert_close(score_loss(logits, positive, 2), bce[0].sort(descending=True).values[:2].mean())
     torch.testing.assert_close(score_loss(logits, positive, 512), bce.mean())
+
+
+def test_rank_loss_is_minus_the_log_softmax_mass_on_the_positives():
+    logits = torch.tensor([[2.0, 0.0, 1.0, -1.0], [0.0, 0.0, 0.0, 0.0], [5.0, 1.0, 1.0, 1.0]])
+    positive = torch.tensor([[False, True, True, False], [True, False, False, False], [False] * 4])
+    p = torch.softmax(logits[:2], dim=1)
+    expected = -torch.log(torch.stack([p[0, 1] + p[0, 2], p[1, 0]])).mean()  # the cloud without one is left out
+    torch.testing.assert_close(rank_loss(logits, positive), expected)
+    # it falls as a positive overtakes the top-scored negative, and is 0 without any positive
+    higher = logits.clone()
+    higher[0, 2] = 3.0
+    assert rank_loss(higher, positive) < rank_loss(logits, positive)
+    assert rank_loss(logits, torch.zeros_like(positive)).item() == 0.0
+
+
+def test_rank_term_enters_the_total_only_when_weighted():
+    points, _, z1, z2, widths, targets = _scene()
+    out = _output(points, z1, z2, torch.randn(2, 40, generator=torch.Generator().manual_seed(1)), torch.zeros(2, 40, 10))
+    plain = contact_graspnet_loss(out, targets)
+    ranked = contact_graspnet_loss(out, targets, LossWeights(rank=2.0))
+    assert "rank" not in plain and ranked["rank"].item() > 0.0
+    torch.testing.assert_close(ranked["total"], plain["total"] + 2.0 * ranked["rank"])
+    torch.testing.assert_close(ranked["rank"], rank_loss(out.score_logits, targets.positive))
 
 
 def test_no_positives_is_finite():
@@ -226,7 +250,8 @@ def test_clear_score_target_labels_only_grasps_whose_hand_misses_the_cloud():
 
 
 @pytest.mark.parametrize("field, value", [("score_target", "pose"), ("grasp_tolerance", float("nan")),
-                                          ("add_s", -1.0), ("top_k", 0), ("score", float("inf"))])
+                                          ("add_s", -1.0), ("top_k", 0), ("score", float("inf")),
+                                          ("rank", float("nan"))])
 def test_loss_weights_refuse_bad_values(field, value):
     with pytest.raises(ValueError, match=f"loss.{field}"):
         LossWeights(**{field: value})
