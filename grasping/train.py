@@ -11,6 +11,12 @@ overrides), the datasets, the optimiser, the loss weights and the logging interv
 it exists (``--restart`` ignores it); a new run starts from random weights, or from those of the checkpoint
 ``init`` (``--init``: fine-tuning, e.g. the shipped network on your own objects). CPU by default; CUDA
 when available (``device: auto``).
+
+    python -m grasping.train --config CFG --evaluate CHECKPOINT [--val-views N]
+    python -m grasping.train --config CFG --compare CHECKPOINT_A CHECKPOINT_B [--val-views N]
+
+train nothing: the loss terms of one checkpoint on the config's validation views, or of two on the same views
+and sampled points, paired (:func:`compare_checkpoints`).
 """
 
 from __future__ import annotations
@@ -237,23 +243,30 @@ def _atomic_torch_save(obj: Any, path: Path) -> None:
     os.replace(tmp, path)
 
 
-def evaluate_loss(model: ContactGraspNet, views: SceneViews, indices: list[int], cfg: dict,
-                  device: torch.device, seed: int = 12345) -> dict[str, float]:
-    """Mean loss terms over fixed views, eval mode, no gradients."""
+def evaluate_views(model: ContactGraspNet, views: SceneViews, indices: list[int], cfg: dict,
+                   device: torch.device, seed: int = 12345) -> list[dict[str, float]]:
+    """The loss terms of each of the fixed views ``indices``, eval mode, no gradients; the points sampled from
+    each view depend on ``seed`` and the network's input size only, so two networks of one size see the same."""
     was_training = model.training
     model.eval()
     rng = np.random.default_rng(seed)
-    sums: dict[str, float] = {}
+    rows = []
     with torch.no_grad():
         for i in indices:
             x, pos, X, w = make_batch(views, [i], model.config.n_points, rng, device)
             out = model(x)
             terms = contact_graspnet_loss(out, GraspTargets.at_points(pos, X, w, out.indices), loss_weights(cfg),
                                           cloud=x)
-            for k, v in terms.items():
-                sums[k] = sums.get(k, 0.0) + float(v)
+            rows.append({k: float(v) for k, v in terms.items()})
     model.train(was_training)
-    return {k: v / max(1, len(indices)) for k, v in sums.items()}
+    return rows
+
+
+def evaluate_loss(model: ContactGraspNet, views: SceneViews, indices: list[int], cfg: dict,
+                  device: torch.device, seed: int = 12345) -> dict[str, float]:
+    """Mean loss terms over fixed views (:func:`evaluate_views`)."""
+    rows = evaluate_views(model, views, indices, cfg, device, seed)
+    return {k: sum(r[k] for r in rows) / max(1, len(rows)) for k in (rows[0] if rows else {})}
 
 
 def validation_views(cfg: dict) -> tuple[SceneViews, list[int]]:
@@ -264,19 +277,47 @@ def validation_views(cfg: dict) -> tuple[SceneViews, list[int]]:
     return views, sorted(vr.choice(len(views), min(cfg["data"]["val_views"], len(views)), replace=False))
 
 
-def validate(checkpoint: str | Path, cfg: dict) -> dict:
-    """The loss terms (evaluate_loss, with cfg's loss settings) of the network in ``checkpoint`` on cfg's
-    validation views, with the checkpoint's step and the number of views."""
-    cfg = checked_train_config(cfg).to_dict()
+def _validation_model(checkpoint: str | Path, cfg: dict) -> tuple[ContactGraspNet, torch.device]:
     if not cfg["data"].get("val"):
         raise ValueError("data.val: expected a validation dataset folder to evaluate on, got none")
     device = resolve_device(cfg["device"])
     if cfg["threads"]:
         torch.set_num_threads(int(cfg["threads"]))
-    model = load_checkpoint(ContactGraspNet, Path(checkpoint), map_location=device)
+    return load_checkpoint(ContactGraspNet, Path(checkpoint), map_location=device), device
+
+
+def validate(checkpoint: str | Path, cfg: dict) -> dict:
+    """The loss terms (evaluate_loss, with cfg's loss settings) of the network in ``checkpoint`` on cfg's
+    validation views, with the checkpoint's step and the number of views."""
+    cfg = checked_train_config(cfg).to_dict()
+    model, device = _validation_model(checkpoint, cfg)
     views, idx = validation_views(cfg)
     terms = evaluate_loss(model, views, idx, cfg, device)
     return {"checkpoint": str(checkpoint), "step": loaded_step(Path(checkpoint)), "views": len(idx), **terms}
+
+
+BINARY_TERMS = ("top1_good", "top1_clear")
+"""Loss terms that are 0 or 1 per view (the highest-scored point's grasp is good / clear or not)."""
+
+
+def compare_checkpoints(a: str | Path, b: str | Path, cfg: dict) -> dict:
+    """Two checkpoints on the same validation views and sampled points (cfg's, as :func:`validate`), paired:
+    per term the means of ``a`` and ``b``; for the 0/1 terms (BINARY_TERMS) the views gained and lost and
+    McNemar's exact p, for the others the mean difference b - a with its 95 % t-interval."""
+    from grasping.compare import paired_binary, paired_fraction
+
+    cfg = checked_train_config(cfg).to_dict()
+    views, idx = validation_views(cfg)
+    rows = []
+    for path in (a, b):
+        model, device = _validation_model(path, cfg)
+        rows.append(evaluate_views(model, views, idx, cfg, device))
+    terms = {}
+    for key in rows[0][0] if idx else ():
+        x, y = (np.array([r[key] for r in rs]) for rs in rows)
+        terms[key] = paired_binary(x > 0.5, y > 0.5) if key in BINARY_TERMS else paired_fraction(x, y)
+    return {"a": {"checkpoint": str(a), "step": loaded_step(Path(a))},
+            "b": {"checkpoint": str(b), "step": loaded_step(Path(b))}, "views": len(idx), "terms": terms}
 
 
 def train(cfg: dict, restart: bool = False, progress: bool = True, max_steps: int | None = None) -> dict:
@@ -462,6 +503,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--evaluate", metavar="CHECKPOINT",
                    help="train nothing: print the config's loss terms of CHECKPOINT (network in eval mode) on "
                         "--val-views views of the validation data, as JSON")
+    p.add_argument("--compare", nargs=2, metavar=("A", "B"),
+                   help="train nothing: the loss terms of checkpoints A and B on the same --val-views views, paired "
+                        "(mean differences with 95 %% intervals; views gained / lost and McNemar's p for the "
+                        "top-1 terms), as JSON")
     p.add_argument("--val-views", type=int, help="validation views (overrides data.val_views)")
     a = p.parse_args(argv)
     over: dict[str, Any] = {}
@@ -484,6 +529,9 @@ def main(argv: list[str] | None = None) -> int:
         cfg["data"]["val_views"] = a.val_views
     if a.evaluate:
         print(json.dumps(validate(a.evaluate, cfg), indent=1))
+        return 0
+    if a.compare:
+        print(json.dumps(compare_checkpoints(*a.compare, cfg), indent=1))
         return 0
     summary = train(cfg, restart=a.restart, progress=not a.no_progress, max_steps=a.max_steps)
     print(json.dumps(summary, default=float))

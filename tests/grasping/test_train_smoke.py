@@ -241,3 +241,26 @@ def test_evaluate_a_checkpoint_on_the_validation_views_training_logs(dataset, tm
     cfg["data"]["val"] = None
     with pytest.raises(ValueError, match="data.val: expected a validation dataset"):
         T.validate(out / "checkpoint_last.pt", cfg)
+
+
+def test_compare_two_checkpoints_on_the_same_views_paired(dataset, tmp_path, capsys):
+    out = tmp_path / "run"
+    cfg = _config(out, dataset, 10)
+    cfg["data"]["val"], cfg["data"]["val_views"], cfg["keep_every"] = str(dataset), 2, 5
+    cfg["loss"].update(score_target="clear", grasp_tolerance=0.02)
+    T.train(cfg, progress=False)
+    early, late = out / "checkpoint_0000005.pt", out / "checkpoint_last.pt"
+    got = T.compare_checkpoints(early, late, cfg)
+    assert (got["a"]["step"], got["b"]["step"], got["views"]) == (5, 10, 2)
+    alone = [T.validate(c, cfg) for c in (early, late)]
+    for key in ("total", "score", "clear", "top1_clear"):
+        term = got["terms"][key]
+        assert (term["a"], term["b"]) == pytest.approx((alone[0][key], alone[1][key]), rel=1e-5, abs=1e-7), key
+    assert set(got["terms"]["top1_clear"]) >= {"gained", "lost", "p_value"} and 0 <= got["terms"]["top1_clear"]["p_value"] <= 1
+    lo, hi = got["terms"]["total"]["difference_ci"]
+    assert lo <= got["terms"]["total"]["difference"] <= hi
+    same = T.compare_checkpoints(late, late, cfg)["terms"]
+    assert same["total"]["difference"] == 0.0 and same["top1_clear"]["gained"] == same["top1_clear"]["lost"] == 0
+    assert T.main(["--config", str(T.REPO / "grasping" / "configs" / "tiny.yaml"), "--compare", str(early), str(late),
+                   "--val-data", str(dataset), "--val-views", "2"]) == 0
+    assert json.loads(capsys.readouterr().out)["views"] == 2
