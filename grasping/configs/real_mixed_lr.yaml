@@ -3,6 +3,7 @@
 # underfit even the training views (issue 20: 24 % of its grasps at positive points within 2 cm of a label grasp
 # on training views, 30 % on held-out ones), and fitting a few fixed views goes faster at a higher rate.
 # Everything else is the clear run's, so that the fork and the clear run compare at equal steps.
+# checkpoint_0007000.pt is kept from the first session's paired comparison (keep_every was 1000 then).
 name: real_mixed_lr
 seed: 5
 device: auto
@@ -32,5 +33,5 @@ loss:
 log_every: 10
 val_every: 500
 checkpoint_every: 100
-keep_every: 1000
+keep_every: 10000
 out: models/contact_graspnet/runs/real_mixed_lr

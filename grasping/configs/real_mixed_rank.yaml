@@ -4,6 +4,7 @@
 # fewer while a quarter of the positive points hold such a grasp (issue 20). Everything else is the clear run's:
 # the same data, and its learning rate from step 11700 on (3.65e-5 decaying to 1e-5 over its remaining 48300
 # iterations), so that the fork and the clear run compare at equal steps from the same weights.
+# checkpoint_0007000.pt is kept from the first session's paired comparison (keep_every was 1000 then).
 name: real_mixed_rank
 seed: 4
 device: auto
@@ -34,5 +35,5 @@ loss:
 log_every: 10
 val_every: 500
 checkpoint_every: 100
-keep_every: 1000
+keep_every: 10000
 out: models/contact_graspnet/runs/real_mixed_rank
