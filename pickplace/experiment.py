@@ -28,6 +28,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
+from grasping.files import write_atomically
 from grasping.system import GraspGeneratorSystem
 from pickplace.feasibility import GraspFilterSystem
 from pickplace.perception import PerceptionSystem
@@ -417,17 +418,6 @@ def append_result(path: Path, row: dict) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
-
-
-def write_atomically(path: Path, text: str) -> None:
-    """`path` holds either its old content or all of `text`, never a part, whenever the process is killed."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def _scene_task(task):

@@ -19,6 +19,7 @@ import logging
 import time
 from pathlib import Path
 
+from grasping.files import write_atomically
 from pickplace.experiment import (
     append_result,
     attempt_seed,
@@ -29,7 +30,6 @@ from pickplace.experiment import (
     read_results,
     run_attempt,
     strict_json,
-    write_atomically,
 )
 from pickplace.scenario import load_scenario
 from pickplace.sequencer import make_grasp_generator

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pickplace.experiment import DISPLACED, strict_json, write_atomically
+from grasping.files import write_atomically
+from pickplace.experiment import DISPLACED, strict_json
 
 PAPER = {"Contact-GraspNet (paper, real robot)": (90.20, 84.31, 59),
          "6-DOF GraspNet + CollisionNet (paper)": (80.39, 68.63, 67)}

@@ -33,6 +33,7 @@ from grasping.data import render
 from grasping.data import scenes as S
 from grasping.data.annotate import ANNOTATION_VERSION, DEFAULT_CACHE, mesh_dir
 from grasping.data.objects import MESH_PREFIX
+from grasping.files import write_atomically
 
 OBJECTS_DIR = Path(__file__).resolve().parents[2] / "models" / "objects"
 SPLIT_FILE = OBJECTS_DIR / "evaluation_split.csv"
@@ -187,7 +188,7 @@ def generate(out: str | Path, split: str, kind: str, n_scenes: int | None = None
         if old and old.get(key) != json.loads(json.dumps(meta[key])):
             raise ValueError(f"{meta_path}: {key} is {old.get(key)!r}, not {meta[key]!r}: use another --out")
     meta["n_scenes"] = max(n_scenes, old.get("n_scenes", 0))
-    meta_path.write_text(json.dumps(meta, indent=1))
+    write_atomically(meta_path, json.dumps(meta, indent=1))  # another process may be reading it
     tasks = [(str(out / f"scene_{i:06d}.npz"), kind, pool, i, n_views, seed, str(cache)) for i in range(n_scenes)
              if not (out / f"scene_{i:06d}.npz").is_file()]
     for _ in tqdm(map_tasks(_scene_task, tasks, executor, workers), total=len(tasks), desc=f"{kind} {split}",

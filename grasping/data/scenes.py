@@ -40,6 +40,7 @@ from grasping.data.annotate import (
     mesh_dir,
 )
 from grasping.data.objects import imported_mesh_ids, object_id, stable_poses
+from grasping.files import write_atomically
 
 TABLE_SIZE = 0.8
 PLACEMENT_HALF = 0.3
@@ -407,7 +408,7 @@ def generate_dataset(out: Path, split: str = "train", n_objects: int = 1000, n_s
             if old.get(key, {"meshes": [], "layout": "clutter"}.get(key)) != meta[key]:
                 raise ValueError(f"{out} was generated with {key}={old.get(key)!r}, not {meta[key]!r}")
     meta["n_scenes"] = max(n_scenes, old.get("n_scenes", 0))
-    meta_path.write_text(json.dumps(meta, indent=1))
+    write_atomically(meta_path, json.dumps(meta, indent=1))  # another process may be reading it
     tasks = [(str(out / f"scene_{i:06d}.npz"), pool, (seed, SPLIT_SEED.get(split, 99), i), n_views, n_store,
               str(cache), layout) for i in range(n_scenes) if not (out / f"scene_{i:06d}.npz").is_file()]
     print(f"{n_scenes - len(tasks)} of {n_scenes} scenes exist; generating {len(tasks)}", file=sys.stderr)
