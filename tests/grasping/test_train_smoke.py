@@ -3,6 +3,7 @@ an interrupted run resumes where it stopped."""
 
 import csv
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -154,6 +155,29 @@ def test_every_shipped_config_builds_its_network():
                                                                         paper.head_hidden)
     count = lambda cfg: sum(p.numel() for p in ContactGraspNet(cfg).parameters())
     assert count(small) < count(medium) == count(paper)   # the point counts change no weight
+
+
+def test_committed_runs_resume_where_they_stopped():
+    """Every config whose output folder is committed (make train-real on a fresh clone): its init loads, and its
+    checkpoint and train state agree on a step within the config's iterations, with the config's network."""
+    resumable = []
+    for path in sorted((T.REPO / "grasping" / "configs").glob("*.yaml")):
+        cfg = T.load_config(path)
+        out = T.REPO / cfg["out"]
+        if not (out / "train_state.pt").is_file():
+            continue
+        net_cfg = T.model_config(cfg["model"])
+        state = torch.load(out / "train_state.pt", map_location="cpu", weights_only=True)
+        assert T.loaded_step(out / "checkpoint_last.pt") == state["step"] <= cfg["optim"]["iterations"], path.name
+        assert set(T.initial_weights(out / "checkpoint_last.pt", net_cfg, torch.device("cpu"))) == set(
+            ContactGraspNet(net_cfg).state_dict()), path.name
+        if cfg["init"]:
+            T.initial_weights(cfg["init"], net_cfg, torch.device("cpu"))
+        resumable.append(path.stem)
+    make = (T.REPO / "Makefile").read_text()
+    default = next(line.split("?=")[1].strip() for line in make.splitlines() if line.startswith("TRAIN_REAL_CONFIG"))
+    assert Path(default).stem in resumable  # make train-real resumes a committed run
+    assert len(resumable) >= 4, resumable
 
 
 def test_resuming_from_a_train_state_with_a_pickled_payload_runs_nothing(dataset, tmp_path, pickled_payload):
