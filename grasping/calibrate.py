@@ -16,12 +16,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
 import sys
 from pathlib import Path
 
 import numpy as np
 import torch
+
+from grasping.files import replace_atomically
 
 KEEP = (0.044, 0.052)
 """Shares of output points at or above 0.23 and 0.19 for the shipped network on 48 views of the mixed
@@ -68,9 +69,7 @@ def calibrate(checkpoint: str | Path, data: str | Path = DEFAULT_DATA, views: in
     metadata["inference"] = dataclasses.replace(carried, score_threshold=round(hi, 5),
                                                 fallback_threshold=round(lo, 5)).to_dict()
     metadata["calibration"] = {"keep": list(KEEP), "data": str(data), "views": views}
-    tmp = path.with_name(path.name + ".tmp")
-    save_checkpoint(model, tmp, metadata)
-    os.replace(tmp, path)
+    replace_atomically(path, lambda tmp: save_checkpoint(model, tmp, metadata))
     return {k: metadata["inference"][k] for k in ("score_threshold", "fallback_threshold")}
 
 

@@ -14,14 +14,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from grasping.camera import InputError, Intrinsics, read_file, read_intrinsics
+from grasping.files import write_atomically
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -102,9 +101,7 @@ def _predict(args) -> int:
     doc = api.document(prediction, args.generator, model)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.NamedTemporaryFile("w", dir=out.parent, prefix=f".{out.name}.", delete=False) as tmp:
-        json.dump(doc, tmp, indent=1)
-    os.replace(tmp.name, out)
+    write_atomically(out, json.dumps(doc, indent=1))
     best = f", best score {prediction.grasps.scores[0]:.3f}" if len(prediction.grasps) else ""
     print(f"{len(prediction.grasps)} grasps from {doc['n_points']} points{best} -> {out}")
     if args.html:

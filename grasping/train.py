@@ -26,7 +26,6 @@ import copy
 import csv
 import dataclasses
 import json
-import os
 import sys
 import time
 from collections import OrderedDict
@@ -45,6 +44,7 @@ from grasping.contact_graspnet.model import (
     SetAbstractionConfig,
 )
 from grasping.contact_graspnet.settings import InferenceConfig
+from grasping.files import replace_atomically
 from grasping.train_config import checked_train_config, load_train_config
 
 REPO = Path(__file__).resolve().parents[1]
@@ -235,12 +235,6 @@ def learning_rate(cfg: dict, step: int) -> float:
 
 def loss_weights(cfg: dict) -> LossWeights:
     return LossWeights(**cfg["loss"])
-
-
-def _atomic_torch_save(obj: Any, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
 
 
 def evaluate_views(model: ContactGraspNet, views: SceneViews, indices: list[int], cfg: dict,
@@ -457,11 +451,11 @@ def _metadata(step: int, cfg: dict, terms: dict) -> dict:
 
 
 def _checkpoint(model, optimiser, rng, step, cfg, terms, out: Path) -> None:
-    tmp = out / "checkpoint_last.pt.tmp"
-    save_checkpoint(model, tmp, _metadata(step, cfg, terms))
-    os.replace(tmp, out / "checkpoint_last.pt")
-    _atomic_torch_save({"step": step, "optimiser": optimiser.state_dict(), "numpy_rng": rng.bit_generator.state,
-                        "torch_rng": torch.get_rng_state()}, out / "train_state.pt")
+    metadata = _metadata(step, cfg, terms)
+    replace_atomically(out / "checkpoint_last.pt", lambda tmp: save_checkpoint(model, tmp, metadata))
+    state = {"step": step, "optimiser": optimiser.state_dict(), "numpy_rng": rng.bit_generator.state,
+             "torch_rng": torch.get_rng_state()}
+    replace_atomically(out / "train_state.pt", lambda tmp: torch.save(state, tmp))
 
 
 def initial_weights(path: str | Path, net_cfg: ContactGraspNetConfig, device: torch.device) -> dict:
