@@ -4,7 +4,7 @@
         [--write-card models/contact_graspnet/evaluation_real.json]
 
 Datasets (:mod:`grasping.data.real`, made and annotated on first use, then reused): ``single``, one scene
-per object of the split with ``--views`` tripod views each (full 640 x 480 frames, the table in them), and
+per object of the split that the hand can grasp resting on a table, with ``--views`` tripod views each (full 640 x 480 frames, the table in them), and
 ``clutter``, ``--clutter-scenes`` tables of 5-8 of the split's objects with ``--clutter-views`` views each.
 Rows (each evaluated by :func:`grasping.evaluate.evaluate`: analytic labels, the Drake physics check of
 every visible object's top-1, coverage):
@@ -129,6 +129,9 @@ def report(results: dict, split: str) -> str:
         for name, cells in res["per_object"].items():
             lines.append(f"| {name} | " + " | ".join(f"{cells[r][0]} / {cells[r][1]}" if r in cells else ""
                                                   for r in rows) + " |")
+        if res.get("not_graspable"):
+            lines += ["", "Not in these views: no stable pose on a table holds an annotated grasp clear of the "
+                      "table for " + ", ".join(res["not_graspable"]) + "."]
         lines.append("")
     return "\n".join(lines)
 
@@ -150,8 +153,8 @@ def run(split: str, checkpoint: str | None, out: Path, views: int = 3, clutter_s
                "date": time.strftime("%Y-%m-%d"), "datasets": {}}
     for kind in kinds:
         n_scenes, n_views = (single_scenes, views) if kind == "single" else (clutter_scenes, clutter_views)
-        data = data_root / f"real_{split}_{kind}_v{n_views}"
-        real.generate(data, split, kind, n_scenes, n_views, seed=seed, cache=cache, workers=workers,
+        data = data_root / f"real{real.REAL_DATASET_VERSION}_{split}_{kind}_{n_views}views"
+        meta = real.generate(data, split, kind, n_scenes, n_views, seed=seed, cache=cache, workers=workers,
                       executor=executor)
         t0 = time.perf_counter()
         records = evaluate(gens, data, views_per_scene=n_views, physics=physics, seed=seed, cache=cache,
@@ -168,7 +171,8 @@ def run(split: str, checkpoint: str | None, out: Path, views: int = 3, clutter_s
         results["datasets"][kind] = {
             "data": str(data), "seconds": round(time.perf_counter() - t0, 1),
             "n_views": figures[rows[0]]["n_views"], "n_objects": figures[rows[0]]["n_objects"],
-            "rows": figures, "per_object": per_object(records, rows)}
+            "rows": figures, "per_object": per_object(records, rows),
+            "not_graspable": meta.get("not_graspable", [])}
     # The headline: one entry per row name, its single-object figures with its clutter figures inside.
     for row in rows:
         single = results["datasets"].get("single", {}).get("rows", {}).get(row, {})

@@ -7,7 +7,9 @@ and annotated there as any training object is, which gives the ground-truth gras
 
 Two kinds of dataset (the scene files of :mod:`grasping.data.scenes`, read by :mod:`grasping.evaluate`):
 
-- ``single``: one object at a random stable pose near the centre of a 1.6 m table, ``views`` tripod views
+- ``single``: one object at a random stable pose near the centre of a 1.6 m table (one that holds an annotated
+  grasp clear of the table: a user does not ask the hand for a grasp that cannot exist; objects with no such
+  pose, a plate lying flat or a can wider than the hand opens, get no single views), ``views`` tripod views
   per object: a camera ``TRIPOD_DISTANCE`` (0.6-1.2 m) from the object, 20-65 deg above the table plane,
   from any side, aimed within 3 cm of the object. The whole 640 x 480 frame is kept (no subsampling):
   the table fills most of it, as a user's camera sees it.
@@ -49,7 +51,9 @@ TRIPOD_DISTANCE = (0.6, 1.2)
 TRIPOD_ELEVATION_DEG = (20.0, 65.0)
 AIM_JITTER = 0.03
 CLUTTER_OBJECTS = (5, 8)
-REAL_DATASET_VERSION = 2  # 2: the table in tiles (1 lost it in views from above it)
+REAL_DATASET_VERSION = 3
+"""3: a single object rests in a pose the hand can grasp it in, objects with none have no single views;
+2: the table in tiles (1 lost it in views from above it)."""
 
 
 def load_split(path: str | Path = SPLIT_FILE) -> dict[str, dict]:
@@ -123,13 +127,29 @@ def tripod_view(rng: np.random.Generator, target_W: np.ndarray) -> np.ndarray:
     return render.look_at(aim + dist * direction, aim)
 
 
-def _single_scene(oid: str, rng: np.random.Generator, cache: str) -> S.Scene:
-    """One object at a stable pose (drawn by probability), random yaw, within 5 cm of the table centre."""
+def _single_scene(oid: str, rng: np.random.Generator, cache: str) -> S.Scene | None:
+    """One object at a stable pose (drawn by probability), random yaw, within 5 cm of the table centre; if the
+    drawn pose holds no annotated grasp clear of the table, the next most probable pose that does, at the
+    same yaw and shift (the views' draws stay the same). None when no stable pose holds one."""
     obj, stable, probs = S._object_data(oid, cache)
-    X = S._yaw(rng.uniform(0, 2 * np.pi)) @ stable[rng.choice(len(stable), p=probs)]
-    v = obj.mesh.vertices @ X[:3, :3].T + X[:3, 3]
-    X[:2, 3] += rng.uniform(-0.05, 0.05, 2) - (v[:, :2].min(0) + v[:, :2].max(0)) / 2
-    return S._scene_grasps([oid], X[None], cache, rng.spawn(1)[0])
+    yaw = S._yaw(rng.uniform(0, 2 * np.pi))
+    drawn = int(rng.choice(len(stable), p=probs))
+    shift = rng.uniform(-0.05, 0.05, 2)
+    for i in [drawn, *(j for j in np.argsort(-probs, kind="stable") if j != drawn)]:
+        X = yaw @ stable[i]
+        v = obj.mesh.vertices @ X[:3, :3].T + X[:3, 3]
+        X[:2, 3] += shift - (v[:, :2].min(0) + v[:, :2].max(0)) / 2
+        scene = S._scene_grasps([oid], X[None], cache, rng.spawn(1)[0])
+        if len(scene.X_WG):
+            return scene
+    return None
+
+
+def graspable_on_table(oid: str, cache: str | Path = REAL_CACHE) -> bool:
+    """Whether the hand can grasp the object resting alone on a table: some stable pose holds an annotated
+    grasp whose hand clears the table (a plate lying flat, or a can wider than the hand's opening, holds none)."""
+    _, stable, _ = S._object_data(oid, str(cache))
+    return any(len(S._scene_grasps([oid], X[None], str(cache), np.random.default_rng(0)).X_WG) for X in stable)
 
 
 def make_real_scene(path: Path, kind: str, pool: list[str], index: int, n_views: int, seed: int, cache: str) -> dict:
@@ -138,6 +158,9 @@ def make_real_scene(path: Path, kind: str, pool: list[str], index: int, n_views:
     rng = np.random.default_rng([seed, KINDS[kind], index])
     if kind == "single":
         scene = _single_scene(pool[index % len(pool)], rng, cache)
+        if scene is None:
+            raise ValueError(f"object {name_of(pool[index % len(pool)])!r}: no stable pose on a table holds an "
+                             "annotated grasp (see graspable_on_table); single-object views need one")
     else:
         scene = S.sample_scene(pool, rng, cache, n_objects=CLUTTER_OBJECTS)
     tris = S.scene_triangles(scene, cache, table_size=REAL_TABLE_SIZE, table_tiles=REAL_TABLE_TILES)
@@ -163,7 +186,9 @@ def _scene_task(args):
 def generate(out: str | Path, split: str, kind: str, n_scenes: int | None = None, n_views: int = 3, seed: int = 0,
              cache: str | Path = REAL_CACHE, workers: int = 1, executor: str = "local") -> dict:
     """Write a real-object dataset folder (resumable: existing scene files are kept). ``single``: one scene per
-    object of the split (``n_scenes`` defaults to their number; more cycle through them again at new poses)."""
+    object of the split (``n_scenes`` defaults to their number; more cycle through them again at new poses),
+    none for an object the hand cannot grasp resting on a table (:func:`graspable_on_table`; listed under
+    ``not_graspable`` in dataset.json): scene i stays object i % len(pool) either way."""
     from tqdm import tqdm
 
     from grasping.parallel import map_tasks
@@ -188,9 +213,13 @@ def generate(out: str | Path, split: str, kind: str, n_scenes: int | None = None
         if old and old.get(key) != json.loads(json.dumps(meta[key])):
             raise ValueError(f"{meta_path}: {key} is {old.get(key)!r}, not {meta[key]!r}: use another --out")
     meta["n_scenes"] = max(n_scenes, old.get("n_scenes", 0))
+    skip = set()
+    if kind == "single":
+        skip = {o for o in needed if not graspable_on_table(o, cache)}
+        meta["not_graspable"] = sorted(name_of(o) for o in skip)
     write_atomically(meta_path, json.dumps(meta, indent=1))  # another process may be reading it
     tasks = [(str(out / f"scene_{i:06d}.npz"), kind, pool, i, n_views, seed, str(cache)) for i in range(n_scenes)
-             if not (out / f"scene_{i:06d}.npz").is_file()]
+             if pool[i % len(pool)] not in skip and not (out / f"scene_{i:06d}.npz").is_file()]
     for _ in tqdm(map_tasks(_scene_task, tasks, executor, workers), total=len(tasks), desc=f"{kind} {split}",
                   file=sys.stderr):
         pass

@@ -71,6 +71,39 @@ def test_single_object_view_is_a_full_frame_with_the_object_and_its_ground_truth
                    [1]).all()
 
 
+@pytest.fixture(scope="module")
+def flat_cache(tmp_path_factory):
+    """A plate (no graspable resting pose) and a pudding box (its most probable pose, lying flat, holds no grasp
+    clear of the table; standing on an edge it does)."""
+    cache = tmp_path_factory.mktemp("real_flat")
+    real.prepare(cache, names=["plate", "pudding_box"])
+    return cache
+
+
+def test_single_objects_rest_in_a_pose_that_holds_a_grasp(flat_cache):
+    cache = str(flat_cache)
+    _, stable, probs = S._object_data("mesh-pudding_box", cache)
+    flat = stable[int(np.argmax(probs))]
+    assert len(S._scene_grasps(["mesh-pudding_box"], flat[None], cache, np.random.default_rng(0)).X_WG) == 0
+    for seed in range(4):
+        scene = real._single_scene("mesh-pudding_box", np.random.default_rng([seed, 1, 0]), cache)
+        assert len(scene.X_WG) > 0
+    assert real.graspable_on_table("mesh-pudding_box", cache)
+    assert not real.graspable_on_table("mesh-plate", cache)
+    assert real._single_scene("mesh-plate", np.random.default_rng(0), cache) is None
+
+
+def test_objects_without_a_graspable_pose_get_no_single_views(flat_cache, tmp_path, monkeypatch):
+    monkeypatch.setattr(real, "object_ids", lambda split: ["mesh-plate", "mesh-pudding_box"])
+    out = tmp_path / "d"
+    meta = real.generate(out, "tune", "single", n_views=1, cache=flat_cache)
+    assert meta["not_graspable"] == ["plate"]
+    assert sorted(p.name for p in out.glob("scene_*.npz")) == ["scene_000001.npz"]   # scene i stays object i
+    assert json.loads((out / "dataset.json").read_text())["not_graspable"] == ["plate"]
+    with pytest.raises(ValueError, match="object 'plate': no stable pose on a table holds an annotated grasp"):
+        real.make_real_scene(tmp_path / "p.npz", "single", ["mesh-plate"], 0, 1, 0, str(flat_cache))
+
+
 def test_datasets_resume_and_refuse_another_setting(lemon_cache, tmp_path, monkeypatch):
     monkeypatch.setattr(real, "object_ids", lambda split: ["mesh-lemon"])
     out = tmp_path / "d"
