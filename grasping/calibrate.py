@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from grasping.contact_graspnet.settings import NORM_STATISTICS
 from grasping.files import replace_atomically
 
 KEEP = (0.044, 0.052)
@@ -30,8 +31,10 @@ held-out procedural scenes (4.43 % and 5.19 %, measured 2026-12-22)."""
 DEFAULT_DATA = ".cache/grasping/datasets/heldout_mixed"
 
 
-def output_scores(model, data: str | Path, views: int = 48, seed: int = 777) -> np.ndarray:
-    """The network's scores (sigmoid) at its output points on ``views`` views of a scene dataset (fixed draw)."""
+def output_scores(model, data: str | Path, views: int = 48, seed: int = 777, statistics: str = "running"
+                  ) -> np.ndarray:
+    """The network's scores (sigmoid) at its output points on ``views`` views of a scene dataset (fixed draw),
+    with batch norm's ``statistics`` (ContactGraspNet.forward)."""
     from grasping.train import SceneViews, make_batch
 
     scenes = SceneViews(data)
@@ -41,7 +44,7 @@ def output_scores(model, data: str | Path, views: int = 48, seed: int = 777) -> 
     with torch.no_grad():
         for i in idx:
             x, *_ = make_batch(scenes, [int(i)], model.config.n_points, rng, torch.device("cpu"))
-            out.append(torch.sigmoid(model(x).score_logits[0]).numpy())
+            out.append(torch.sigmoid(model(x, statistics=statistics).score_logits[0]).numpy())
     return np.concatenate(out)
 
 
@@ -55,17 +58,21 @@ def thresholds(scores: np.ndarray, keep: tuple[float, float] = KEEP) -> tuple[fl
     return hi, min(lo, hi)
 
 
-def calibrate(checkpoint: str | Path, data: str | Path = DEFAULT_DATA, views: int = 48) -> dict:
-    """Measure and write the thresholds of ``checkpoint`` (module docstring); returns the two thresholds."""
+def calibrate(checkpoint: str | Path, data: str | Path = DEFAULT_DATA, views: int = 48,
+              norm_statistics: str | None = None) -> dict:
+    """Measure and write the thresholds of ``checkpoint`` (module docstring) with the batch-norm statistics it
+    carries, or ``norm_statistics`` (then written too); returns the two thresholds."""
     from grasping.contact_graspnet.checkpoint import save_checkpoint
     from grasping.contact_graspnet.model import ContactGraspNet
     from grasping.contact_graspnet.settings import checkpoint_inference
 
     path = Path(checkpoint)
     model = ContactGraspNet.from_checkpoint(path)
-    hi, lo = thresholds(output_scores(model, data, views))
     metadata = dict(model.metadata)
     carried = checkpoint_inference(metadata, where=f"{path}: inference.")
+    if norm_statistics is not None:
+        carried = dataclasses.replace(carried, norm_statistics=norm_statistics)
+    hi, lo = thresholds(output_scores(model, data, views, statistics=carried.norm_statistics))
     metadata["inference"] = dataclasses.replace(carried, score_threshold=round(hi, 5),
                                                 fallback_threshold=round(lo, 5)).to_dict()
     metadata["calibration"] = {"keep": list(KEEP), "data": str(data), "views": views}
@@ -79,10 +86,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("checkpoint")
     p.add_argument("--data", default=DEFAULT_DATA, help="a scene dataset (grasping.data.generate scenes)")
     p.add_argument("--views", type=int, default=48)
+    p.add_argument("--norm-statistics", choices=NORM_STATISTICS, default=None,
+                   help="batch-norm statistics to run the checkpoint with, written with the thresholds "
+                        "(default: the checkpoint's)")
     a = p.parse_args(argv)
     if a.views < 1:
         raise SystemExit(f"--views must be >= 1, got {a.views}")
-    found = calibrate(a.checkpoint, a.data, a.views)
+    found = calibrate(a.checkpoint, a.data, a.views, a.norm_statistics)
     print(f"{a.checkpoint}: score_threshold {found['score_threshold']}, fallback_threshold "
           f"{found['fallback_threshold']} (keep {KEEP[0]:.1%} / {KEEP[1]:.1%} of output points)")
     return 0

@@ -237,10 +237,18 @@ def loss_weights(cfg: dict) -> LossWeights:
     return LossWeights(**cfg["loss"])
 
 
+def inference_statistics(cfg: dict) -> str:
+    """The batch-norm statistics a network trained by ``cfg`` runs with (ContactGraspNet.forward): "view" after
+    training on one cloud per batch, which normalised every cloud it learned from by its own statistics,
+    "running" after larger batches."""
+    return "view" if cfg["optim"]["batch_size"] == 1 else "running"
+
+
 def evaluate_views(model: ContactGraspNet, views: SceneViews, indices: list[int], cfg: dict,
                    device: torch.device, seed: int = 12345) -> list[dict[str, float]]:
-    """The loss terms of each of the fixed views ``indices``, eval mode, no gradients; the points sampled from
-    each view depend on ``seed`` and the network's input size only, so two networks of one size see the same."""
+    """The loss terms of each of the fixed views ``indices``, eval mode with the statistics the network runs
+    with (:func:`inference_statistics`), no gradients; the points sampled from each view depend on ``seed``
+    and the network's input size only, so two networks of one size see the same."""
     was_training = model.training
     model.eval()
     rng = np.random.default_rng(seed)
@@ -248,7 +256,7 @@ def evaluate_views(model: ContactGraspNet, views: SceneViews, indices: list[int]
     with torch.no_grad():
         for i in indices:
             x, pos, X, w = make_batch(views, [i], model.config.n_points, rng, device)
-            out = model(x)
+            out = model(x, statistics=inference_statistics(cfg))
             terms = contact_graspnet_loss(out, GraspTargets.at_points(pos, X, w, out.indices), loss_weights(cfg),
                                           cloud=x)
             rows.append({k: float(v) for k, v in terms.items()})
@@ -425,7 +433,9 @@ def train(cfg: dict, restart: bool = False, progress: bool = True, max_steps: in
             if row is not None:
                 writer.writerow(row)
                 csv_file.flush()
-                jsonl.write(json.dumps(row) + "\n")
+                # log.jsonl also says which batch-norm statistics the validation ran with
+                jsonl.write(json.dumps({**row, "val_statistics": inference_statistics(cfg)} if "val_total" in row
+                                       else row) + "\n")
                 jsonl.flush()
             if step % cfg["checkpoint_every"] == 0 or step == total:
                 _checkpoint(model, optimiser, rng, step, cfg, last_terms, out)
@@ -443,11 +453,12 @@ def train(cfg: dict, restart: bool = False, progress: bool = True, max_steps: in
 
 
 def _metadata(step: int, cfg: dict, terms: dict) -> dict:
-    """What a training checkpoint carries besides its weights; its inference settings are the defaults until
-    :mod:`grasping.calibrate` replaces its score thresholds."""
+    """What a training checkpoint carries besides its weights; its inference settings are the defaults with the
+    batch-norm statistics of its training (:func:`inference_statistics`) until :mod:`grasping.calibrate`
+    replaces its score thresholds."""
     return {"step": step, "train_config": json.loads(json.dumps(cfg)),
             "losses": {k: float(v) for k, v in terms.items() if isinstance(v, (int, float))},
-            "inference": InferenceConfig().to_dict()}
+            "inference": InferenceConfig(norm_statistics=inference_statistics(cfg)).to_dict()}
 
 
 def _checkpoint(model, optimiser, rng, step, cfg, terms, out: Path) -> None:

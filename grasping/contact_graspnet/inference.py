@@ -62,6 +62,10 @@ class ContactGraspNetGenerator:
     with AMX (about twice as fast there; scores move by < 0.01 and confident grasp directions by < 0.1
     degree), float32 elsewhere.
 
+    ``norm_statistics``: "running" normalises with batch norm's running statistics (the paper's eval mode),
+    "view" each input cloud (each pass, each region) by its own, as a network trained on one cloud per batch
+    learned to (:mod:`grasping.contact_graspnet.model`); "view" runs the unfused path, one cloud at a time.
+
     ``region_edge``: (min, max) edge of the local-region cube (the paper's 0.3, 0.6 m).
 
     ``local_regions``: where segments >= 0 are given, run the network on each segment's local region (the
@@ -250,7 +254,7 @@ class ContactGraspNetGenerator:
         x = torch.from_numpy((sample - mean).astype(np.float32)).to(self.device)
         self.model.eval()
         with torch.inference_mode():
-            out = self.model(x, block_dtype=self.block_dtype)
+            out = self.model(x, block_dtype=self.block_dtype, statistics=self.config.norm_statistics)
             X, widths = rep.predicted_grasps(out.points, out.z1, out.z2, out.width_logits, self.config.width_quantile)
             scores = torch.sigmoid(out.score_logits)
         X = X.double().cpu().numpy()

@@ -9,6 +9,13 @@ MLP's first layer is evaluated once per point before grouping (it is linear in [
 W [p_j - c, f_j] = (W_p p_j + W_f f_j) - W_p c), and the grouped rows run through the remaining layers in
 cache-sized blocks with max-pooling per block, spread over worker threads, optionally in bfloat16. The
 training path evaluates the same function unfused.
+
+Batch-norm statistics at inference (``forward(statistics=...)``): "running", the running averages training
+kept (the paper's eval mode), or "view": each cloud of the batch normalised by its own statistics, as
+training with one cloud per batch (``cpu_small``'s batch_size 1) normalised every cloud it learned from.
+A network trained so has learned per-cloud statistics, which differ much between a single object on a table
+and a cluttered one; the running averages sit between them (model card: "view" statistics on the
+procedural held-out views).
 """
 
 from __future__ import annotations
@@ -29,6 +36,8 @@ from grasping.contact_graspnet.checkpoint import load_checkpoint
 Tensor = torch.Tensor
 
 N_WIDTH_BINS = 10
+STATISTICS = ("running", "view")
+"""Batch-norm statistics at inference (module docstring)."""
 
 
 @dataclass(frozen=True)
@@ -261,6 +270,23 @@ class GroupedMLP(PointMLP):
         return out.add_(b_last).relu_()
 
 
+class _own_statistics:
+    """Context in which every batch norm of ``module`` normalises by its input's statistics and leaves its
+    running statistics as they are (training mode without tracking); other layers (dropout) keep their mode."""
+
+    def __init__(self, module: nn.Module):
+        self.norms = [m for m in module.modules() if isinstance(m, nn.modules.batchnorm._BatchNorm)]
+
+    def __enter__(self) -> None:
+        self.saved = [(m.training, m.track_running_stats) for m in self.norms]
+        for m in self.norms:
+            m.training, m.track_running_stats = True, False
+
+    def __exit__(self, *exc) -> None:
+        for m, (training, track) in zip(self.norms, self.saved, strict=True):
+            m.training, m.track_running_stats = training, track
+
+
 @dataclass(frozen=True)
 class Blocks:
     """How the fused inference path splits grouped rows: about ``rows`` rows per block, spread over
@@ -324,11 +350,24 @@ class ContactGraspNet(nn.Module):
         """
         return load_checkpoint(cls, path, map_location)
 
-    def forward(self, points: Tensor, block_dtype: torch.dtype = torch.float32) -> ContactGraspNetOutput:
+    def forward(self, points: Tensor, block_dtype: torch.dtype = torch.float32, statistics: str = "running"
+                ) -> ContactGraspNetOutput:
         """points (B, N, 3) -> predictions at the first level's farthest points (see ContactGraspNetOutput).
 
-        ``block_dtype``: see :meth:`encode`.
+        ``block_dtype``: see :meth:`encode`. ``statistics``: the batch-norm statistics in eval mode (module
+        docstring); "view" runs each cloud alone through the unfused path, its running statistics untouched.
+        In training mode batch norm always uses the batch's own statistics.
         """
+        if statistics not in STATISTICS:
+            raise ValueError(f"statistics: expected one of {', '.join(STATISTICS)}, got {statistics!r}")
+        if statistics == "view" and not self.training:
+            if points.dim() == 3 and points.shape[0] > 1:
+                outs = [self.forward(points[i:i + 1], block_dtype, statistics) for i in range(points.shape[0])]
+                return ContactGraspNetOutput(*(torch.cat([getattr(o, f.name) for o in outs])
+                                               for f in dataclasses.fields(ContactGraspNetOutput)))
+            geometry = self.group(self.sample(points))
+            with _own_statistics(self):
+                return self.predict_heads(geometry, self.encode(geometry, fused=False))
         geometry = self.group(self.sample(points))
         return self.predict_heads(geometry, self.encode(geometry, block_dtype=block_dtype))
 

@@ -11,6 +11,7 @@ import typing
 from grasping.ranges import Range, check_ranges
 
 PRECISIONS = ("auto", "float32", "bfloat16")
+NORM_STATISTICS = ("running", "view")  # ContactGraspNet.forward(statistics=...); no torch here
 
 
 @dataclasses.dataclass
@@ -39,6 +40,9 @@ class InferenceConfig:
     keep_best: int = 20
     # Grouped MLP blocks: auto = bfloat16 on CPUs with AMX, float32 elsewhere.
     precision: str = "auto"
+    # Batch-norm statistics: the running ones (the paper's eval mode) or each cloud's own ("view"), as a network
+    # trained on one cloud per batch learned them (the network's module docstring).
+    norm_statistics: str = "running"
     # Resamplings of the cloud run as one batch and pooled.
     forward_passes: int = 1
     # Run the network on each known segment's cube (the paper's local regions) instead of the whole cloud.
@@ -82,6 +86,9 @@ class InferenceConfig:
             raise ValueError(f"region_edge: expected [min, max] with min <= max [m], got {self.region_edge}")
         if self.precision not in PRECISIONS:
             raise ValueError(f"precision: expected one of {', '.join(PRECISIONS)}, got {self.precision!r}")
+        if self.norm_statistics not in NORM_STATISTICS:
+            raise ValueError(f"norm_statistics: expected one of {', '.join(NORM_STATISTICS)}, got "
+                             f"{self.norm_statistics!r}")
 
     def network_alone(self) -> InferenceConfig:
         """These settings without any step after the network's own selection: one pass, its own widths, no
@@ -139,8 +146,9 @@ def add_inference_arguments(parser) -> None:
             group.add_argument(flag, dest=dest, action=argparse.BooleanOptionalAction, default=None)
         elif name == "region_edge":
             group.add_argument(flag, dest=dest, type=float, nargs=2, metavar=("MIN", "MAX"), default=None)
-        elif name == "precision":
-            group.add_argument(flag, dest=dest, choices=PRECISIONS, default=None)
+        elif name in ("precision", "norm_statistics"):
+            group.add_argument(flag, dest=dest, choices=PRECISIONS if name == "precision" else NORM_STATISTICS,
+                               default=None)
         else:
             group.add_argument(flag, dest=dest, type=int if hint is int else float, default=None)
 

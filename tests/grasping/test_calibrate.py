@@ -39,5 +39,11 @@ def test_calibrate_writes_thresholds_the_generator_uses(tmp_path, small_config, 
     assert (mine.config.score_threshold, mine.config.fallback_threshold) == (0.95, found["fallback_threshold"])
     with pytest.raises(ValueError, match=r"fallback_threshold: expected <= score_threshold \(0.01\)"):
         ContactGraspNetGenerator.from_checkpoint(path, score_threshold=0.01)
+    C.calibrate(path, data, views=2, norm_statistics="view")  # calibrated with, and then carrying, view statistics
+    view = ContactGraspNetGenerator.from_checkpoint(path).config
+    assert view.norm_statistics == "view"
+    scores = C.output_scores(ContactGraspNet.from_checkpoint(path), data, views=2, statistics="view")
+    assert (scores >= view.score_threshold).mean() == pytest.approx(C.KEEP[0], abs=0.01)
+    assert view.score_threshold != found["score_threshold"]
     plain = save_checkpoint(net, tmp_path / "plain.pt")
     assert ContactGraspNetGenerator.from_checkpoint(plain).config == InferenceConfig()  # explicit defaults

@@ -95,6 +95,36 @@ def test_batched_forward_treats_clouds_independently(small_config, randomise_bat
     torch.testing.assert_close(both.z2[1:], second.z2, rtol=1e-4, atol=1e-5)
 
 
+def test_view_statistics_are_what_one_cloud_per_batch_training_normalises_with(small_config, randomise_batch_norm):
+    """statistics="view" in eval mode: each cloud through batch norm with its own statistics (the training
+    path of a batch of one, without dropout), the running statistics untouched, each cloud of a batch alone."""
+    net = ContactGraspNet(small_config(head_dropout=0.5))
+    randomise_batch_norm(net)
+    before = {k: v.clone() for k, v in net.state_dict().items()}
+    pts = torch.rand(2, 1024, 3) * 0.3
+    net.train()
+    for m in net.modules():
+        if isinstance(m, torch.nn.Dropout):
+            m.eval()
+    with torch.no_grad():
+        trained = [net(pts[i:i + 1]) for i in range(2)]
+    net.load_state_dict(before)  # training mode moved the running statistics
+    net.eval()
+    with torch.inference_mode():
+        view = net(pts, statistics="view")
+        running = net(pts)
+    for i in range(2):
+        torch.testing.assert_close(view.score_logits[i:i + 1], trained[i].score_logits, rtol=1e-4, atol=1e-5)
+        torch.testing.assert_close(view.z1[i:i + 1], trained[i].z1, rtol=1e-4, atol=1e-5)
+        torch.testing.assert_close(view.width_logits[i:i + 1], trained[i].width_logits, rtol=1e-4, atol=1e-5)
+    assert (view.score_logits - running.score_logits).abs().max() > 0.01   # the statistics do differ
+    for k, v in net.state_dict().items():
+        torch.testing.assert_close(v, before[k], rtol=0, atol=0)
+    assert not net.training and all(not m.training for m in net.modules())
+    with pytest.raises(ValueError, match="statistics: expected one of running, view, got 'batch'"):
+        net(pts, statistics="batch")
+
+
 def test_training_mode_backpropagates_to_all_parameters(small_config):
     net = ContactGraspNet(small_config(head_dropout=0.3)).train()
     out = net(torch.rand(2, 1024, 3) * 0.3)

@@ -51,6 +51,7 @@ def test_a_checkpoint_without_settings_runs_the_defaults_and_unknown_ones_are_re
     ("region_edge", [0.0, 0.3], r"region_edge\[0\]: expected > 0 and <= 5 m, got 0.0"),
     ("width_quantile", 1.0, "width_quantile: expected null or > 0 and < 1, got 1.0"),
     ("precision", "fp8", "precision: expected one of auto, float32, bfloat16, got 'fp8'"),
+    ("norm_statistics", "batch", "norm_statistics: expected one of running, view, got 'batch'"),
     ("fallback_threshold", 0.5, r"fallback_threshold: expected <= score_threshold \(0.23\), got 0.5"),
 ])
 def test_bad_settings_are_one_line_errors_naming_the_setting(name, value, message):

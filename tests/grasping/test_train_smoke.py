@@ -45,7 +45,11 @@ def test_loss_decreases_and_checkpoint_loads(dataset, tmp_path):
     assert net.config == T.model_config("tiny")
     meta = torch.load(out / "checkpoint_last.pt", weights_only=True)["metadata"]
     assert meta["step"] == 40 and meta["train_config"]["name"] == "tiny"
-    assert meta["inference"] == InferenceConfig().to_dict()  # the settings it runs with (defaults till calibrated)
+    # the settings it runs with: the defaults till calibrated, batch norm as trained (statistics of each cloud
+    # after one cloud per batch, else the running ones)
+    batch = meta["train_config"]["optim"]["batch_size"]
+    assert meta["inference"] == {**InferenceConfig().to_dict(),
+                                 "norm_statistics": "view" if batch == 1 else "running"}
     rows = [json.loads(line) for line in open(out / "log.jsonl")]
     assert {"score", "add_s", "width", "total", "lr", "it_per_s"} <= set(rows[-1])
 
@@ -256,6 +260,7 @@ def test_evaluate_a_checkpoint_on_the_validation_views_training_logs(dataset, tm
     logged = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()][-1]
     got = T.validate(out / "checkpoint_last.pt", cfg)
     assert (got["step"], got["views"]) == (5, 2)
+    assert logged["val_statistics"] == T.inference_statistics(cfg)   # validated as the network runs
     for key in ("total", "score", "good", "top1_good", "clear", "top1_clear"):
         assert got[key] == pytest.approx(logged[f"val_{key}"], rel=1e-5, abs=1e-7), key
     assert T.main(["--config", str(T.REPO / "grasping" / "configs" / "tiny.yaml"), "--evaluate",
@@ -288,3 +293,8 @@ def test_compare_two_checkpoints_on_the_same_views_paired(dataset, tmp_path, cap
     assert T.main(["--config", str(T.REPO / "grasping" / "configs" / "tiny.yaml"), "--compare", str(early), str(late),
                    "--val-data", str(dataset), "--val-views", "2"]) == 0
     assert json.loads(capsys.readouterr().out)["views"] == 2
+
+
+def test_a_network_runs_with_the_batch_norm_statistics_it_was_trained_with():
+    assert T.inference_statistics({"optim": {"batch_size": 1}}) == "view"
+    assert T.inference_statistics({"optim": {"batch_size": 3}}) == "running"
