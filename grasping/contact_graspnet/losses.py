@@ -50,19 +50,25 @@ class LossWeights:
     """Weights of the total loss (paper: 1, 10, 1), the number of hardest score terms kept per cloud, and
     the weight of the optional direction cosine loss (0 in the paper; the public release has it as an
     option). ADD-S alone has a local minimum where the baseline points out of the object (the grasp then
-    sits beside it); the cosine term removes it when few scenes constrain the network."""
+    sits beside it); the cosine term removes it when few scenes constrain the network.
+
+    ``direction_radius`` (m): 0 takes the direction term's approach target from the point's own label grasp;
+    > 0 from the label grasp, among those of the positive points within that radius, whose approach is nearest
+    the predicted one. Neighbouring points inherit grasps from different sides (approaches 20 deg apart
+    within 1 cm on the procedural held-out views), and their mean is no grasp: the nearest mode is."""
 
     score: float = 1.0
     add_s: float = 10.0
     width: float = 1.0
     direction: float = 0.0
+    direction_radius: float = 0.0
     rank: float = 0.0
     top_k: int = 512
     score_target: str = "contact"
     grasp_tolerance: float = 0.01
 
     def __post_init__(self):
-        for name in ("score", "add_s", "width", "direction", "rank", "grasp_tolerance"):
+        for name in ("score", "add_s", "width", "direction", "direction_radius", "rank", "grasp_tolerance"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
                 raise ValueError(f"loss.{name}: expected a finite number >= 0, got {value!r}")
@@ -215,14 +221,30 @@ def width_loss(width_logits: Tensor, targets: GraspTargets) -> Tensor:
     return (F.binary_cross_entropy_with_logits(logits, labels, reduction="none") * weights).mean()
 
 
-def direction_loss(out: ContactGraspNetOutput, targets: GraspTargets) -> Tensor:
-    """Mean over positive points of (1 - <b, b_label>) + (1 - <a, a_label>)."""
+def direction_loss(out: ContactGraspNetOutput, targets: GraspTargets, radius: float = 0.0) -> Tensor:
+    """Mean over positive points of (1 - <b, b_label>) + (1 - <a, a_target>): b's target is the point's own
+    label grasp; a's is its approach too (``radius`` 0), else the approach nearest the predicted one among the
+    label grasps of the cloud's positive points within ``radius`` (m) of the point (its own included)."""
     pos = targets.positive
     if not pos.any():
         return out.z1.sum() * 0.0
     b, a = rep.baseline_and_approach(out.z1[pos], out.z2[pos])
     X = targets.X[pos].to(b.dtype)
-    return (2.0 - (b * X[:, :3, 1]).sum(-1) - (a * X[:, :3, 2]).sum(-1)).mean()
+    if radius <= 0:
+        return (2.0 - (b * X[:, :3, 1]).sum(-1) - (a * X[:, :3, 2]).sum(-1)).mean()
+    approach_cos = []
+    start = 0
+    for i in range(out.z1.shape[0]):  # neighbours within one cloud only
+        n = int(pos[i].sum())
+        if n == 0:
+            continue
+        ai, Xi = a[start:start + n], X[start:start + n]
+        pts = out.points[i, pos[i]].to(b.dtype)
+        cos = ai @ Xi[:, :3, 2].T                                   # (n, n): predicted vs label approaches
+        near = torch.cdist(pts, pts) <= radius
+        approach_cos.append(cos.masked_fill(~near, -2.0).max(dim=1).values)
+        start += n
+    return (2.0 - (b * X[:, :3, 1]).sum(-1) - torch.cat(approach_cos)).mean()
 
 
 def contact_graspnet_loss(out: ContactGraspNetOutput, targets: GraspTargets,
@@ -253,7 +275,7 @@ def contact_graspnet_loss(out: ContactGraspNetOutput, targets: GraspTargets,
     }
     total = weights.score * terms["score"] + weights.add_s * terms["add_s"] + weights.width * terms["width"]
     if weights.direction:
-        terms["direction"] = direction_loss(out, targets)
+        terms["direction"] = direction_loss(out, targets, weights.direction_radius)
         total = total + weights.direction * terms["direction"]
     if weights.rank:
         terms["rank"] = rank_loss(out.score_logits, score_labels)

@@ -161,6 +161,30 @@ def test_direction_loss_is_zero_when_aligned_and_two_when_baseline_flips():
     torch.testing.assert_close(flipped["total"], paper["total"] + 0.5 * flipped["direction"])
 
 
+def test_direction_radius_takes_the_nearest_approach_among_neighbouring_labels():
+    """Two points 5 mm apart inherit grasps from opposite sides (approach +x and -x, one baseline): a prediction
+    approaching from -x at the first point misses its own label's approach by 180 deg, but with a 1 cm radius
+    it meets its neighbour's; a point 5 cm away lends nothing."""
+    points = torch.tensor([[[0.0, 0.0, 0.0], [0.0, 0.005, 0.0], [0.0, 0.05, 0.0]]])
+    b = torch.tensor([[0.0, 0.0, 1.0]] * 3)[None]
+    a_label = torch.tensor([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])[None]
+    widths = torch.full((1, 3), 0.03)
+    X = rep.grasp_poses(points, b, a_label, widths)
+    positive = torch.tensor([[True, True, True]])
+    targets = GraspTargets(positive, X, widths)
+    z2 = torch.tensor([[[-1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [1.0, 0.0, 0.0]]])   # 0: its neighbour's side
+    out = _output(points, b.clone(), z2, torch.zeros(1, 3), torch.zeros(1, 3, 10))
+    own = contact_graspnet_loss(out, targets, LossWeights(direction=1.0))["direction"].item()
+    nearest = contact_graspnet_loss(out, targets, LossWeights(direction=1.0, direction_radius=0.01))["direction"]
+    assert own == pytest.approx((2.0 + 0.0 + 2.0) / 3, abs=1e-6)          # points 0 and 2 opposite their labels
+    assert nearest.item() == pytest.approx((0.0 + 0.0 + 2.0) / 3, abs=1e-6)  # point 2 has no neighbour within 1 cm
+    two = GraspTargets(torch.cat([positive, positive]), torch.cat([X, X]), torch.cat([widths, widths]))
+    both = _output(torch.cat([points, points]), torch.cat([b, b]), torch.cat([z2, z2]), torch.zeros(2, 3),
+                   torch.zeros(2, 3, 10))
+    assert contact_graspnet_loss(both, two, LossWeights(direction=1.0, direction_radius=0.01))["direction"].item() \
+        == pytest.approx(nearest.item(), abs=1e-6)   # clouds of a batch keep to their own neighbours
+
+
 def test_good_grasps_needs_the_pose_and_the_opening():
     points, positive, z1, z2, widths, targets = _scene(seed=3)
     width_logits = 40 * rep.width_bin_labels(widths) - 20  # the label's own bin
@@ -251,7 +275,7 @@ def test_clear_score_target_labels_only_grasps_whose_hand_misses_the_cloud():
 
 @pytest.mark.parametrize("field, value", [("score_target", "pose"), ("grasp_tolerance", float("nan")),
                                           ("add_s", -1.0), ("top_k", 0), ("score", float("inf")),
-                                          ("rank", float("nan"))])
+                                          ("rank", float("nan")), ("direction_radius", -0.01)])
 def test_loss_weights_refuse_bad_values(field, value):
     with pytest.raises(ValueError, match=f"loss.{field}"):
         LossWeights(**{field: value})
