@@ -62,14 +62,15 @@ train: $(STAMP)
 	$(BIN)/python -m grasping.train --config grasping/configs/cpu_small.yaml
 
 # The long run towards real objects (TRAIN_REAL_CONFIG: the `clear` score-target run, real_mixed_clear, forked at
-# its step 11700 at 8x its learning rate, real_mixed_lr: the best of its forks on the tune views, within noise),
+# its step 11700 at 8x its learning rate, real_mixed_lr; with view statistics none of the forks, this one
+# included, is ahead of their common start on the held-out views: model card, fourth session),
 # resumed from its folder under models/contact_graspnet/runs/ (a fresh run starts from
 # real_mixed_clear/checkpoint_0011700.pt): the
 # validation scenes and the first TRAIN_REAL_MIN scenes of each training set are made (or completed) first,
 # each annotating the objects it uses; training then starts and picks up the rest of the scenes as the
 # generator writes them. train_mixed_b: twice the objects and the robosuite meshes (models/training_meshes).
-# TRAIN_REAL_CONFIG=grasping/configs/real_mixed_clear.yaml (or real_mixed_rank.yaml, real_mixed.yaml) continues
-# another run instead.
+# TRAIN_REAL_CONFIG=grasping/configs/real_mixed_clear.yaml (or real_mixed_rank, _modes, _adds, real_mixed.yaml)
+# continues another run instead.
 TRAIN_REAL_CONFIG ?= grasping/configs/real_mixed_lr.yaml
 TRAIN_REAL_SCENES ?= 2000
 TRAIN_REAL_MIN ?= 40
