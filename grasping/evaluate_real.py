@@ -4,8 +4,9 @@
         [--write-card models/contact_graspnet/evaluation_real.json]
 
 Datasets (:mod:`grasping.data.real`, made and annotated on first use, then reused): ``single``, one scene
-per object of the split that the hand can grasp resting on a table, with ``--views`` tripod views each (full 640 x 480 frames, the table in them), and
-``clutter``, ``--clutter-scenes`` tables of 5-8 of the split's objects with ``--clutter-views`` views each.
+per object of the split that the hand can grasp resting on a table, with ``--views`` tripod views each (full
+640 x 480 frames, the table in them), and ``clutter``, ``--clutter-scenes`` tables of 5-8 of the split's
+objects with ``--clutter-views`` views each.
 Rows (each evaluated by :func:`grasping.evaluate.evaluate`: analytic labels, the Drake physics check of
 every visible object's top-1, coverage):
 

@@ -147,9 +147,9 @@ def _single_scene(oid: str, rng: np.random.Generator, cache: str) -> S.Scene | N
 
 def graspable_on_table(oid: str, cache: str | Path = REAL_CACHE) -> bool:
     """Whether the hand can grasp the object resting alone on a table: some stable pose holds an annotated
-    grasp whose hand clears the table (a plate lying flat, or a can wider than the hand's opening, holds none)."""
-    _, stable, _ = S._object_data(oid, str(cache))
-    return any(len(S._scene_grasps([oid], X[None], str(cache), np.random.default_rng(0)).X_WG) for X in stable)
+    grasp whose hand clears the table (a plate lying flat, or a can wider than the hand's opening, holds none).
+    :func:`_single_scene` tries every pose; which grasps clear the table does not depend on its yaw or shift."""
+    return _single_scene(oid, np.random.default_rng(0), str(cache)) is not None
 
 
 def make_real_scene(path: Path, kind: str, pool: list[str], index: int, n_views: int, seed: int, cache: str) -> dict:
