@@ -55,7 +55,11 @@ class LossWeights:
     ``direction_radius`` (m): 0 takes the direction term's approach target from the point's own label grasp;
     > 0 from the label grasp, among those of the positive points within that radius, whose approach is nearest
     the predicted one. Neighbouring points inherit grasps from different sides (approaches 20 deg apart
-    within 1 cm on the procedural held-out views), and their mean is no grasp: the nearest mode is."""
+    within 1 cm on the procedural held-out views), and their mean is no grasp: the nearest mode is.
+
+    ``add_s_weighting``: "score" (the paper) weighs each point's ADD-S by its predicted probability; "uniform"
+    weighs every positive point alike. With ``score_target="clear"`` few positives score high (sigmoid 0.13 at
+    the median), so the score-weighted term hands the pose heads about a tenth of its nominal weight."""
 
     score: float = 1.0
     add_s: float = 10.0
@@ -63,6 +67,7 @@ class LossWeights:
     direction: float = 0.0
     direction_radius: float = 0.0
     rank: float = 0.0
+    add_s_weighting: str = "score"
     top_k: int = 512
     score_target: str = "contact"
     grasp_tolerance: float = 0.01
@@ -76,11 +81,14 @@ class LossWeights:
             raise ValueError(f"loss.top_k: expected an integer >= 1, got {self.top_k!r}")
         if self.score_target not in SCORE_TARGETS:
             raise ValueError(f"loss.score_target: expected one of {SCORE_TARGETS}, got {self.score_target!r}")
+        if self.add_s_weighting not in ADD_S_WEIGHTINGS:
+            raise ValueError(f"loss.add_s_weighting: expected one of {ADD_S_WEIGHTINGS}, got {self.add_s_weighting!r}")
         if self.score_target in ("grasp", "clear") and self.grasp_tolerance <= 0:
             raise ValueError(f"loss.grasp_tolerance: expected > 0 m, got {self.grasp_tolerance!r}")
 
 
 SCORE_TARGETS = ("contact", "grasp", "clear")
+ADD_S_WEIGHTINGS = ("score", "uniform")
 CLEAR_MARGIN = 0.001
 """Depth (m) a cloud point must lie inside a hand box to count against a grasp (the depth noise of a camera)."""
 
@@ -120,13 +128,13 @@ def _nearest_label(X_pred: Tensor, X_gt: Tensor) -> Tensor:
     return torch.minimum(*distances)
 
 
-def add_s_loss(out: ContactGraspNetOutput, targets: GraspTargets) -> Tensor:
-    """Score-weighted ADD-S over positive points.
+def add_s_loss(out: ContactGraspNetOutput, targets: GraspTargets, weighting: str = "score") -> Tensor:
+    """Score-weighted (``weighting="score"``) or plain (``"uniform"``) ADD-S over positive points.
 
     For each positive point, the predicted grasp (its rotation from z1, z2; its translation with the label
     width, the binned width being supervised by the width loss) is compared with every positive label
     grasp of the same cloud, in both symmetric forms; the mean control-point distance to the nearest one,
-    times the predicted probability, is averaged over all positive points of the batch.
+    times the predicted probability (or 1), is averaged over all positive points of the batch.
     """
     total = out.z1.new_zeros(())
     n_positive = 0
@@ -137,7 +145,9 @@ def add_s_loss(out: ContactGraspNetOutput, targets: GraspTargets) -> Tensor:
         b, a = rep.baseline_and_approach(out.z1[i, pos], out.z2[i, pos])
         X_pred = rep.grasp_poses(out.points[i, pos].to(b.dtype), b, a, targets.widths[i, pos].to(b.dtype))
         nearest = _nearest_label(X_pred, targets.X[i, pos].to(b.dtype)).min(dim=1).values
-        total = total + (torch.sigmoid(out.score_logits[i, pos]) * nearest).sum()
+        if weighting == "score":
+            nearest = torch.sigmoid(out.score_logits[i, pos]) * nearest
+        total = total + nearest.sum()
         n_positive += int(pos.sum())
     return total / max(n_positive, 1)
 
@@ -270,7 +280,7 @@ def contact_graspnet_loss(out: ContactGraspNetOutput, targets: GraspTargets,
     score_labels = {"grasp": good_points, "clear": clear_points}.get(weights.score_target, targets.positive)
     terms = {
         "score": score_loss(out.score_logits, score_labels, weights.top_k),
-        "add_s": add_s_loss(out, targets),
+        "add_s": add_s_loss(out, targets, weights.add_s_weighting),
         "width": width_loss(out.width_logits, targets),
     }
     total = weights.score * terms["score"] + weights.add_s * terms["add_s"] + weights.width * terms["width"]

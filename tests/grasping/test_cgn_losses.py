@@ -81,6 +81,10 @@ def test_add_s_hand_computed_value():
     expected = min((pred - label).norm(dim=1).mean(), (pred - label_twin).norm(dim=1).mean()).item()
     assert expected > 0.02
     assert abs(add_s_loss(out, targets).item() - 0.5 * expected) < 1e-6   # weighted by sigmoid(0) = 0.5
+    assert abs(add_s_loss(out, targets, "uniform").item() - expected) < 1e-6
+    out.score_logits.fill_(-20.0)                                          # a positive scored near 0
+    assert add_s_loss(out, targets).item() < 1e-8
+    assert abs(add_s_loss(out, targets, "uniform").item() - expected) < 1e-6
 
 
 def test_score_loss_keeps_the_hardest_k():
@@ -275,7 +279,8 @@ def test_clear_score_target_labels_only_grasps_whose_hand_misses_the_cloud():
 
 @pytest.mark.parametrize("field, value", [("score_target", "pose"), ("grasp_tolerance", float("nan")),
                                           ("add_s", -1.0), ("top_k", 0), ("score", float("inf")),
-                                          ("rank", float("nan")), ("direction_radius", -0.01)])
+                                          ("rank", float("nan")), ("direction_radius", -0.01),
+                                          ("add_s_weighting", "confidence")])
 def test_loss_weights_refuse_bad_values(field, value):
     with pytest.raises(ValueError, match=f"loss.{field}"):
         LossWeights(**{field: value})
