@@ -305,15 +305,18 @@ BINARY_TERMS = ("top1_good", "top1_clear")
 def compare_checkpoints(a: str | Path, b: str | Path, cfg: dict) -> dict:
     """Two checkpoints on the same validation views and sampled points (cfg's, as :func:`validate`), paired:
     per term the means of ``a`` and ``b``; for the 0/1 terms (BINARY_TERMS) the views gained and lost and
-    McNemar's exact p, for the others the mean difference b - a with its 95 % t-interval."""
+    McNemar's exact p, for the others the mean difference b - a with its 95 % t-interval. Both networks must
+    take the same number of input points (ValueError otherwise)."""
     from grasping.compare import paired_binary, paired_fraction
 
     cfg = checked_train_config(cfg).to_dict()
     views, idx = validation_views(cfg)
-    rows = []
-    for path in (a, b):
-        model, device = _validation_model(path, cfg)
-        rows.append(evaluate_views(model, views, idx, cfg, device))
+    models = [_validation_model(path, cfg) for path in (a, b)]
+    sizes = [model.config.n_points for model, _ in models]
+    if sizes[0] != sizes[1]:
+        raise ValueError(f"compare: {a} takes {sizes[0]} input points and {b} {sizes[1]}; paired views need "
+                         "one input size (the sampled points depend on it)")
+    rows = [evaluate_views(model, views, idx, cfg, device) for model, device in models]
     terms = {}
     for key in rows[0][0] if idx else ():
         x, y = (np.array([r[key] for r in rs]) for rs in rows)

@@ -2,6 +2,7 @@
 an interrupted run resumes where it stopped."""
 
 import csv
+import dataclasses
 import json
 from pathlib import Path
 
@@ -10,6 +11,7 @@ import pytest
 import torch
 
 from grasping import train as T
+from grasping.contact_graspnet.checkpoint import load_checkpoint, save_checkpoint
 from grasping.contact_graspnet.model import ContactGraspNet
 from grasping.contact_graspnet.settings import InferenceConfig
 from grasping.data.tiny import make_tiny_dataset
@@ -290,6 +292,12 @@ def test_compare_two_checkpoints_on_the_same_views_paired(dataset, tmp_path, cap
     assert lo <= got["terms"]["total"]["difference"] <= hi
     same = T.compare_checkpoints(late, late, cfg)["terms"]
     assert same["total"]["difference"] == 0.0 and same["top1_clear"]["gained"] == same["top1_clear"]["lost"] == 0
+    model = load_checkpoint(ContactGraspNet, late)
+    other = ContactGraspNet(dataclasses.replace(model.config, n_points=model.config.n_points * 2))
+    other.load_state_dict(model.state_dict())
+    save_checkpoint(other, tmp_path / "wider_input.pt")
+    with pytest.raises(ValueError, match=r"takes 1024 input points and .*wider_input.pt 2048; paired views"):
+        T.compare_checkpoints(late, tmp_path / "wider_input.pt", cfg)
     assert T.main(["--config", str(T.REPO / "grasping" / "configs" / "tiny.yaml"), "--compare", str(early), str(late),
                    "--val-data", str(dataset), "--val-views", "2"]) == 0
     assert json.loads(capsys.readouterr().out)["views"] == 2
