@@ -19,6 +19,7 @@ work. Two checks need nothing but the cloud (any frame; grasps X in the same fra
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,6 +62,54 @@ class CloudChecks:
 
 SHADOW_STEP = 0.005
 """[m] spacing along the camera ray of the points that stand for the space hidden behind an observed one."""
+GRASP_BLOCK = 64
+"""Grasps checked together: their (grasp, nearby point) pairs are tested as one array (a few MB)."""
+CELL = 0.015
+"""[m] edge of the cubic cells that bin the cloud: the cells near a hand are tested before their points."""
+
+
+class _Grid:
+    """Points (N, 3) binned in cubic cells of edge CELL, each cell with its centre and its points."""
+
+    HALF_DIAGONAL = np.sqrt(3.0) / 2 * CELL
+    """[m] every point of a cell lies within this distance of the cell's centre (so on every axis of any frame)."""
+
+    def __init__(self, points: np.ndarray):
+        self.points = points
+        keys = np.floor(points / CELL).astype(np.int64)
+        low = keys.min(axis=0)
+        span = keys.max(axis=0) - low + 1
+        flat = ((keys[:, 0] - low[0]) * span[1] + keys[:, 1] - low[1]) * span[2] + keys[:, 2] - low[2]
+        self.order = np.argsort(flat, kind="stable")
+        _, self.starts, self.counts = np.unique(flat[self.order], return_index=True, return_counts=True)
+        self.centres = (keys[self.order[self.starts]] + 0.5) * CELL
+        self.tree = cKDTree(self.centres)
+
+    def near(self, centre_tree: cKDTree, radius: float, X: np.ndarray,
+             may_hold: Callable[[np.ndarray, np.ndarray, float], np.ndarray]) -> tuple[np.ndarray, ...]:
+        """The points that may matter to each grasp (centre i of ``centre_tree``, pose X[i]): those of the cells
+        within ``radius`` (m) of its centre that ``may_hold(g, c_G, grow)`` keeps (the cells' centres c_G in the
+        grasp frames X[g], every point of a cell within ``grow`` of its centre). Returns, by grasp, the
+        grasp index (P,) ascending, the point in that grasp's frame G (P, 3) and the point's index (P,)."""
+        pairs = centre_tree.sparse_distance_matrix(self.tree, radius + self.HALF_DIAGONAL, output_type="ndarray")
+        order = np.argsort(pairs["i"], kind="stable")
+        g, c = pairs["i"][order].astype(np.int64), pairs["j"][order].astype(np.int64)
+        keep = may_hold(g, _to_frames(self.centres[c], g, X, translate=True), self.HALF_DIAGONAL)
+        g, c = g[keep], c[keep]
+        counts = self.counts[c]
+        g = np.repeat(g, counts)
+        j = self.order[np.repeat(self.starts[c] - np.cumsum(counts) + counts, counts) + np.arange(len(g))]
+        return g, _to_frames(self.points[j], g, X, translate=True), j
+
+
+def _to_frames(v: np.ndarray, g: np.ndarray, X: np.ndarray, translate: bool) -> np.ndarray:
+    """Rows v (P, 3) in the frames X[g] (points if ``translate``, else directions), g (P,) ascending."""
+    out = np.empty_like(v)
+    bounds = np.searchsorted(g, np.arange(len(X) + 1))
+    for i in np.flatnonzero(np.diff(bounds)):
+        s, e = bounds[i], bounds[i + 1]
+        np.matmul(v[s:e] - X[i, :3, 3] if translate else v[s:e], X[i, :3, :3], out=out[s:e])
+    return out
 
 
 def check_grasps(grasps: GraspSet, points: np.ndarray, opening_margin: float = gripper.COMMAND_MARGIN,
@@ -94,39 +143,46 @@ def check_grasps(grasps: GraspSet, points: np.ndarray, opening_margin: float = g
     labels = np.zeros(len(points), np.int64) if segments is None else np.asarray(segments).astype(np.int64)
     deepest = max(shadow_depth, own_shadow_depth)
     # A point in a box lies within _REACH (+ the margin) of the hand's centre, and a hidden point within
-    # ``deepest`` behind the observed one it stands behind: ball queries find every point that can matter.
+    # ``deepest`` behind the observed one it stands behind: the cells within that reach whose points may lie
+    # in the hand's bounds (_HandTest.near) hold every point that can matter.
     reach = _REACH + np.sqrt(3.0) * margin
-    near = tree.query_ball_point(centres, reach)
     steps = np.arange(1, int(np.floor(deepest / SHADOW_STEP + 1e-9)) + 1) * SHADOW_STEP
     sources = np.flatnonzero(labels != -1) if len(steps) else np.zeros(0, np.int64)
     if len(sources):  # only the points of segments hide space behind them (not the table's, id -1)
         rays = points[sources] / np.maximum(np.linalg.norm(points[sources], axis=1, keepdims=True), 1e-300)
-        near_sources = cKDTree(points[sources]).query_ball_point(centres, reach + deepest)
-    hand = _HandTest(margin)
-    for i in range(n):
-        R, t = grasps.X[i, :3, :3], grasps.X[i, :3, 3]
-        p_G = (points[near[i]] - t) @ R
-        candidates = [p_G[hand.near(p_G, commanded[i])]]
-        if len(sources) and near_sources[i]:
+        source_grid = _Grid(points[sources])
+    grid, hand = _Grid(points), _HandTest(margin)
+    own = grasps.segment_ids
+    for s in range(0, n, GRASP_BLOCK):
+        block = np.arange(s, min(s + GRASP_BLOCK, n))
+        centre_tree = cKDTree(centres[block])
+        g, p_G, _ = grid.near(centre_tree, reach, grasps.X[block],
+                              lambda g, c_G, grow: hand.near(c_G, commanded[block][g], grow=grow))
+        keep = hand.near(p_G, commanded[block][g])
+        found = [(g[keep], p_G[keep])]
+        if len(sources):
             # the hidden space behind each observed point of a segment: samples every SHADOW_STEP along its
             # camera ray, as deep as its segment allows (the grasp's own segment or another one)
-            idx = np.asarray(near_sources[i], dtype=np.int64)
-            s_G = (points[sources[idx]] - t) @ R
-            depth = np.where(labels[sources[idx]] == grasps.segment_ids[i], own_shadow_depth, shadow_depth)
+            g, s_G, j = source_grid.near(
+                centre_tree, reach + deepest, grasps.X[block],
+                lambda g, c_G, grow: hand.near(c_G, commanded[block][g], grow=grow + deepest))
             if segments is None:
-                depth[:] = own_shadow_depth
-            keep = np.flatnonzero((depth > 0) & hand.near(s_G, commanded[i], grow=depth))
-            if len(keep):
-                s_G, u_G, depth = s_G[keep], rays[idx[keep]] @ R, depth[keep]
-                for step in steps:
-                    deep = depth >= step - 1e-9
-                    if not deep.any():
-                        break
-                    q = s_G[deep] + step * u_G[deep]
-                    candidates.append(q[hand.near(q, commanded[i])])
-        o = hand.clear_at(np.concatenate(candidates), tuple(dict.fromkeys((commanded[i], gripper.MAX_OPENING))))
-        if o is not None:
-            clear[i], opening[i] = True, o
+                depth = np.full(len(g), own_shadow_depth)
+            else:
+                depth = np.where(labels[sources[j]] == own[block][g], own_shadow_depth, shadow_depth)
+            keep = np.flatnonzero((depth > 0) & hand.near(s_G, commanded[block][g], grow=depth))
+            g, s_G, depth = g[keep], s_G[keep], depth[keep]
+            u_G = _to_frames(rays[j[keep]], g, grasps.X[block], translate=False)
+            for step in steps:
+                deep = np.flatnonzero(depth >= step - 1e-9)
+                if not len(deep):
+                    break
+                q = s_G[deep] + step * u_G[deep]
+                inside = hand.near(q, commanded[block][g[deep]])
+                found.append((g[deep][inside], q[inside]))
+        opening[block] = hand.clear_openings(np.concatenate([f[1] for f in found]),
+                                             np.concatenate([f[0] for f in found]), commanded[block])
+    clear = ~np.isnan(opening)
     normals = pca_normals(points, tree.query(grasps.contacts, k=k)[1])
     friction = np.abs(np.einsum("ni,ni->n", normals, grasps.X[:, :3, 1])) >= np.cos(np.arctan(mu))
     return CloudChecks(clear, opening, friction)
@@ -152,6 +208,7 @@ class _HandTest:
         self.outer = max(abs(b.center[1]) + b.size[1] / 2 for b in fingers) + margin  # fully open
         self.margin = margin
         self.palm_boxes = palm
+        self.fingers = closed
 
     def near(self, p_G: np.ndarray, opening: float, grow: np.ndarray | float = 0.0) -> np.ndarray:
         """(...,) mask of the points (..., 3) that a box may hold at an opening in [opening, MAX_OPENING], each
@@ -166,14 +223,29 @@ class _HandTest:
                   & (ay >= self.inner + opening / 2 - g) & (ay <= self.outer + g))
         return in_palm | finger
 
-    def clear_at(self, p_G: np.ndarray, openings: tuple[float, ...]) -> float | None:
-        """The first of ``openings`` at which no point of ``p_G`` lies inside the hand, None if none."""
-        if not len(p_G):
-            return openings[0]
-        if any(b.contains(p_G, self.margin).any() for b in self.palm_boxes):
-            return None  # the palm does not move with the fingers
-        for o in openings:
-            if not any(b.contains(p_G, self.margin).any() for b in gripper.hand_boxes(o)
-                       if not b.name.startswith("palm")):
-                return o
-        return None
+    def clear_openings(self, p_G: np.ndarray, g: np.ndarray, commanded: np.ndarray) -> np.ndarray:
+        """(G,) per grasp i: its commanded opening ``commanded[i]`` if no point of ``p_G`` (P, 3) that belongs to
+        it (``g`` (P,) grasp indices) lies inside the hand there, else MAX_OPENING if none lies inside the fully
+        open hand, else NaN. The palm does not move with the fingers; boxes grown by the margin."""
+        palm = np.zeros(len(commanded), bool)
+        for box in self.palm_boxes:
+            palm[g[self._inside(p_G, box.center, box.size)]] = True
+        opening = np.where(palm, np.nan, commanded)
+        test = ~palm                                # grasps whose fingers are tested at the next opening
+        fully_open = np.full(len(commanded), gripper.MAX_OPENING)
+        for o, blocked_to in ((commanded, gripper.MAX_OPENING), (fully_open, np.nan)):
+            mine = test[g]
+            p, owner = p_G[mine], g[mine]
+            hit = np.zeros(len(commanded), bool)
+            for box in self.fingers:                # at opening 0; the pads' inner faces move out by o / 2
+                centre = np.broadcast_to(box.center, (len(p), 3)).copy()
+                centre[:, 1] = np.sign(box.center[1]) * (o[owner] / 2 + abs(box.center[1]))
+                hit[owner[self._inside(p, centre, box.size)]] = True
+            opening[hit] = blocked_to
+            test = hit
+        return opening
+
+    def _inside(self, p: np.ndarray, centre: np.ndarray, size: np.ndarray) -> np.ndarray:
+        """(P,) mask of the points p (P, 3) inside the box(es) ``centre`` (3,) or (P, 3), ``size`` (3,), grown by
+        the margin (as :meth:`gripper.Box.contains`)."""
+        return np.all(np.abs(p - centre) <= size / 2 + self.margin, axis=-1)

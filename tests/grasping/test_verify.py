@@ -165,7 +165,8 @@ def test_obstacle_segments_below_minus_one_are_other_objects():
 
 
 def _brute_force_clear(grasps, points, segments, shadow_depth, own_shadow_depth, margin=0.003):
-    """The clearance check spelled out: every point and every hidden-space sample against the hand's boxes."""
+    """The clearance check spelled out: every point and every hidden-space sample against the hand's boxes;
+    the opening it holds for (the commanded one, else fully open; NaN where neither)."""
     from grasping.verify import SHADOW_STEP
 
     labels = np.zeros(len(points), np.int64) if segments is None else segments
@@ -178,15 +179,19 @@ def _brute_force_clear(grasps, points, segments, shadow_depth, own_shadow_depth,
         hidden = [points[depth >= s - 1e-9] * (1 + s / r[depth >= s - 1e-9])[:, None] for s in steps]
         p_G = (np.concatenate([points, *hidden]) - grasps.X[i, :3, 3]) @ grasps.X[i, :3, :3]
         commanded = min(grasps.widths[i] + gripper.COMMAND_MARGIN, gripper.MAX_OPENING)
-        out.append(not gripper.points_in_hand(p_G, commanded, margin).any()
-                   or not gripper.points_in_hand(p_G, gripper.MAX_OPENING, margin).any())
+        if not gripper.points_in_hand(p_G, commanded, margin).any():
+            out.append(commanded)
+        elif not gripper.points_in_hand(p_G, gripper.MAX_OPENING, margin).any():
+            out.append(gripper.MAX_OPENING)
+        else:
+            out.append(np.nan)
     return np.array(out)
 
 
 @pytest.mark.parametrize("seed", range(3))
 def test_clearance_equals_the_brute_force_check(seed):
     """Random clutter of blocks seen from a camera at the origin, random hands near it: the fast check
-    (ball queries, bounds first) decides exactly as testing every point and hidden sample."""
+    (cells, then bounds, in blocks of grasps) decides exactly as testing every point and hidden sample."""
     rng = np.random.default_rng(seed)
     blocks = [_block(half=rng.uniform(0.01, 0.04, 3), centre=rng.uniform([-0.15, -0.15, 0.6], [0.15, 0.15, 0.8]),
                      spacing=0.005) for _ in range(5)]
@@ -194,7 +199,7 @@ def test_clearance_equals_the_brute_force_check(seed):
     points = np.concatenate([*blocks, table])
     segments = np.concatenate([np.full(len(b), k - 2 if k > 1 else k) for k, b in enumerate(blocks)]
                               + [np.full(len(table), -1)])
-    n = 40
+    n = 150  # more than one block of GRASP_BLOCK grasps
     X = np.tile(np.eye(4), (n, 1, 1))
     for i in range(n):
         q = rng.normal(size=4)
@@ -206,7 +211,40 @@ def test_clearance_equals_the_brute_force_check(seed):
         X[i, :3, 3] = points[rng.integers(len(points))] - D * X[i, :3, 2] + rng.normal(0, 0.01, 3)
     grasps = GraspSet(X, rng.uniform(0.0, 0.08, n), np.ones(n), X[:, :3, 3] + D * X[:, :3, 2],
                       rng.integers(0, 2, n), "C")
+    fully_open = commanded = 0
     for segs, shadow, own in ((segments, 0.04, 0.01), (None, 0.0, 0.0), (None, 0.0, 0.02), (segments, 0.03, 0.0)):
-        fast = check_grasps(grasps, points, segments=segs, shadow_depth=shadow, own_shadow_depth=own).clear
-        np.testing.assert_array_equal(fast, _brute_force_clear(grasps, points, segs, shadow, own))
-        assert 0 < fast.sum() < n  # the random hands give both outcomes
+        fast = check_grasps(grasps, points, segments=segs, shadow_depth=shadow, own_shadow_depth=own)
+        np.testing.assert_array_equal(fast.opening, _brute_force_clear(grasps, points, segs, shadow, own))
+        np.testing.assert_array_equal(fast.clear, ~np.isnan(fast.opening))
+        assert 0 < fast.clear.sum() < n  # the random hands give both outcomes
+        fully_open += int((fast.opening == gripper.MAX_OPENING).sum())
+        commanded += int((fast.clear & (fast.opening < gripper.MAX_OPENING)).sum())
+    assert fully_open > 0 and commanded > 0  # and both openings
+
+
+def _random_rotations(rng, n):
+    q = rng.normal(size=(n, 4))
+    w, x, y, z = (q / np.linalg.norm(q, axis=1, keepdims=True)).T
+    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+                     np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+                     np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)], 1)
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_clearance_on_a_sparse_cloud_equals_the_brute_force_check(seed):
+    """Scattered points, a few in each hand, so that single points near box faces decide: the cells the
+    check bins the cloud into must not lose any (a cell's points lie up to its half diagonal from its centre
+    along any axis of the hand)."""
+    rng = np.random.default_rng(100 + seed)
+    points = rng.uniform([-0.2, -0.2, 0.6], [0.2, 0.2, 0.9], (60, 3))
+    segments = rng.integers(-1, 2, len(points))
+    n = 1000
+    X = np.tile(np.eye(4), (n, 1, 1))
+    X[:, :3, :3] = _random_rotations(rng, n)
+    X[:, :3, 3] = rng.uniform([-0.15, -0.15, 0.65], [0.15, 0.15, 0.85], (n, 3))
+    grasps = GraspSet(X, rng.uniform(0.0, 0.08, n), np.ones(n), X[:, :3, 3] + D * X[:, :3, 2],
+                      rng.integers(0, 2, n), "C")
+    for segs, shadow, own in ((None, 0.0, 0.0), (segments, 0.02, 0.01)):
+        fast = check_grasps(grasps, points, segments=segs, shadow_depth=shadow, own_shadow_depth=own, k=3)
+        np.testing.assert_array_equal(fast.opening, _brute_force_clear(grasps, points, segs, shadow, own))
+        assert 0.1 * n < fast.clear.sum() < 0.9 * n
