@@ -41,7 +41,7 @@ from grasping import gripper
 from grasping.cloud import checked_cloud, checked_seed, has_distinct, unit_vector, voxel_downsample
 from grasping.contact_graspnet import ops
 from grasping.contact_graspnet import representation as rep
-from grasping.contact_graspnet.model import ContactGraspNet
+from grasping.contact_graspnet.model import ContactGraspNet, ContactGraspNetOutput
 from grasping.contact_graspnet.settings import InferenceConfig, checkpoint_inference
 from grasping.refine import refine_widths, seat_grasps
 from grasping.types import GraspSet
@@ -63,8 +63,9 @@ class ContactGraspNetGenerator:
     degree), float32 elsewhere.
 
     ``norm_statistics``: "running" normalises with batch norm's running statistics (the paper's eval mode),
-    "view" each input cloud (each pass, each region) by its own, as a network trained on one cloud per batch
-    learned to (:mod:`grasping.contact_graspnet.model`); "view" runs the unfused path, one cloud at a time.
+    "view" each region's cloud by its own, as a network trained on one cloud per batch learned to
+    (:mod:`grasping.contact_graspnet.model`): the statistics of its first pass (one unfused pass), which the
+    region's other passes, draws from the same cloud, share on the fused path.
 
     ``region_edge``: (min, max) edge of the local-region cube (the paper's 0.3, 0.6 m).
 
@@ -254,7 +255,7 @@ class ContactGraspNetGenerator:
         x = torch.from_numpy((sample - mean).astype(np.float32)).to(self.device)
         self.model.eval()
         with torch.inference_mode():
-            out = self.model(x, block_dtype=self.block_dtype, statistics=self.config.norm_statistics)
+            out = self._forward(x, np.array(region))
             X, widths = rep.predicted_grasps(out.points, out.z1, out.z2, out.width_logits, self.config.width_quantile)
             scores = torch.sigmoid(out.score_logits)
         X = X.double().cpu().numpy()
@@ -265,6 +266,14 @@ class ContactGraspNetGenerator:
                           scores.double().cpu().numpy().reshape(-1), contacts.reshape(-1, 3),
                           np.full(idx.size, -1), "C")
         return grasps, idx.reshape(-1), np.repeat(np.array(region), idx.shape[1])
+
+    def _forward(self, x: torch.Tensor, region: np.ndarray) -> ContactGraspNetOutput:
+        """The network on the passes x (P, n, 3), with running statistics or (``norm_statistics="view"``) each
+        region's passes with the statistics of its first pass (``ContactGraspNet.forward(statistics="first")``)."""
+        if self.config.norm_statistics == "running":
+            return self.model(x, block_dtype=self.block_dtype)
+        return ContactGraspNetOutput.cat([self.model(x[region == k], block_dtype=self.block_dtype, statistics="first")
+                                          for k in dict.fromkeys(region.tolist())])
 
     def candidates(self, grasps: GraspSet, on_segment: np.ndarray, segmented: bool, frame: str) -> GraspSet:
         """Raw predictions that selection may keep, labelled with ``on_segment`` (the segment of each contact),

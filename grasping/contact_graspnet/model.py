@@ -15,11 +15,14 @@ kept (the paper's eval mode), or "view": each cloud of the batch normalised by i
 training with one cloud per batch (``cpu_small``'s batch_size 1) normalised every cloud it learned from.
 A network trained so has learned per-cloud statistics, which differ much between a single object on a table
 and a cluttered one; the running averages sit between them (model card: "view" statistics on the
-procedural held-out views).
+procedural held-out views). "view" runs the unfused path one cloud at a time; "first" normalises every cloud of
+the batch by the first one's own statistics, on the fused path (one unfused pass to measure them): for several
+draws of points from one cloud, whose statistics barely differ, at about the cost of "running".
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 from collections.abc import Callable
@@ -36,7 +39,7 @@ from grasping.contact_graspnet.checkpoint import load_checkpoint
 Tensor = torch.Tensor
 
 N_WIDTH_BINS = 10
-STATISTICS = ("running", "view")
+STATISTICS = ("running", "view", "first")
 """Batch-norm statistics at inference (module docstring)."""
 
 
@@ -189,6 +192,11 @@ class ContactGraspNetOutput:
     z1: Tensor
     z2: Tensor
     width_logits: Tensor
+
+    @classmethod
+    def cat(cls, outputs: list[ContactGraspNetOutput]) -> ContactGraspNetOutput:
+        """The outputs of several batches as one, in order."""
+        return cls(*(torch.cat([getattr(o, f.name) for o in outputs]) for f in dataclasses.fields(cls)))
 
 
 class PointMLP(nn.Module):
@@ -355,21 +363,59 @@ class ContactGraspNet(nn.Module):
         """points (B, N, 3) -> predictions at the first level's farthest points (see ContactGraspNetOutput).
 
         ``block_dtype``: see :meth:`encode`. ``statistics``: the batch-norm statistics in eval mode (module
-        docstring); "view" runs each cloud alone through the unfused path, its running statistics untouched.
-        In training mode batch norm always uses the batch's own statistics.
+        docstring); "view" runs each cloud alone through the unfused path, "first" every cloud with the first
+        cloud's statistics (:meth:`statistics_of`); running statistics stay untouched. In training mode batch
+        norm always uses the batch's own statistics.
         """
         if statistics not in STATISTICS:
             raise ValueError(f"statistics: expected one of {', '.join(STATISTICS)}, got {statistics!r}")
+        if statistics == "first" and not self.training:
+            with self.statistics_of(points[:1]):
+                return self.forward(points, block_dtype, "running")
         if statistics == "view" and not self.training:
             if points.dim() == 3 and points.shape[0] > 1:
-                outs = [self.forward(points[i:i + 1], block_dtype, statistics) for i in range(points.shape[0])]
-                return ContactGraspNetOutput(*(torch.cat([getattr(o, f.name) for o in outs])
-                                               for f in dataclasses.fields(ContactGraspNetOutput)))
+                return ContactGraspNetOutput.cat([self.forward(points[i:i + 1], block_dtype, statistics)
+                                                  for i in range(points.shape[0])])
             geometry = self.group(self.sample(points))
             with _own_statistics(self):
                 return self.predict_heads(geometry, self.encode(geometry, fused=False))
         geometry = self.group(self.sample(points))
         return self.predict_heads(geometry, self.encode(geometry, block_dtype=block_dtype))
+
+    @contextlib.contextmanager
+    def statistics_of(self, points: Tensor):
+        """Context in which every batch norm normalises, as in eval mode, by the statistics (mean, biased
+        variance) its input had when the cloud ``points`` (1, N, 3) ran alone with its own statistics; the
+        running statistics come back on exit. A cloud then gives the output of ``statistics="view"``."""
+        if points.dim() != 3 or points.shape[0] != 1:
+            raise ValueError(f"statistics_of: expected one cloud (1, N, 3), got {tuple(points.shape)}")
+        norms = [m for m in self.modules() if isinstance(m, nn.modules.batchnorm._BatchNorm)]
+        measured = {}
+
+        def record(module: nn.Module, inputs: tuple[Tensor, ...], _output: Tensor) -> None:
+            x = inputs[0].detach()
+            x = x.transpose(0, 1).reshape(x.shape[1], -1)   # (C, rows)
+            measured[module] = (x.mean(dim=1), x.var(dim=1, unbiased=False))
+
+        hooks = [m.register_forward_hook(record) for m in norms]
+        try:
+            with torch.no_grad():
+                self.forward(points, statistics="view")
+        finally:
+            for h in hooks:
+                h.remove()
+        saved = [(m.running_mean.clone(), m.running_var.clone()) for m in norms]
+        try:
+            with torch.no_grad():
+                for m in norms:
+                    m.running_mean.copy_(measured[m][0])
+                    m.running_var.copy_(measured[m][1])
+            yield
+        finally:
+            with torch.no_grad():
+                for m, (mean, var) in zip(norms, saved, strict=True):
+                    m.running_mean.copy_(mean)
+                    m.running_var.copy_(var)
 
     def sample(self, points: Tensor) -> Geometry:
         """Farthest point sampling of the centroids of every level."""

@@ -364,6 +364,32 @@ def test_levelled_turns_the_closing_axis_towards_the_horizontal_about_the_pads()
         assert s.widths.tolist() == g.widths.tolist() and s.scores.tolist() == g.scores.tolist()
 
 
+def test_view_statistics_normalise_each_region_by_its_first_pass(net, scene_cloud):
+    """norm_statistics="view": each region's passes run with the statistics of its first pass, which comes out
+    as the network gives that pass alone with its own statistics; running statistics give other scores."""
+    pts = scene_cloud.points_C
+    regions = [np.flatnonzero(pts[:, 0] < np.median(pts[:, 0])), np.flatnonzero(pts[:, 0] >= np.median(pts[:, 0]))]
+    view = _gen(net, precision="float32", forward_passes=4, norm_statistics="view")
+    running = _gen(net, precision="float32", forward_passes=4)
+    got, idx, region = view.run_network(pts, 0, regions)
+    ran, idx_running, _ = running.run_network(pts, 0, regions)
+    np.testing.assert_array_equal(idx, idx_running)         # the same draws of points
+    m = net.config.set_abstraction[0].n_centroids
+    assert len(got) == 4 * m and np.array_equal(region, np.repeat([0, 0, 1, 1], m))
+    n = net.config.n_points
+    assert min(len(r) for r in regions) >= n
+    rng = np.random.default_rng(0)                         # the draws run_network makes for seed 0
+    first = [regions[0][rng.choice(len(regions[0]), n, replace=False)]]
+    rng.choice(len(regions[0]), n, replace=False)
+    first.append(regions[1][rng.choice(len(regions[1]), n, replace=False)])
+    for k, chosen in zip((0, 2), first):
+        x = torch.from_numpy((pts[chosen] - pts[chosen].mean(0)).astype(np.float32))[None]
+        with torch.inference_mode():
+            alone = torch.sigmoid(net.eval()(x, statistics="view").score_logits[0]).double().numpy()
+        np.testing.assert_allclose(got.scores[k * m:(k + 1) * m], alone, atol=2e-4)
+    assert np.abs(got.scores - ran.scores).max() > 1e-3
+
+
 def test_local_regions_setting_batches_every_region_and_the_call_overrides_it(net, scene_cloud):
     _constant_scores(net, 0.9)
     segs = scene_cloud.segments.copy()

@@ -121,8 +121,38 @@ def test_view_statistics_are_what_one_cloud_per_batch_training_normalises_with(s
     for k, v in net.state_dict().items():
         torch.testing.assert_close(v, before[k], rtol=0, atol=0)
     assert not net.training and all(not m.training for m in net.modules())
-    with pytest.raises(ValueError, match="statistics: expected one of running, view, got 'batch'"):
+    with pytest.raises(ValueError, match="statistics: expected one of running, view, first, got 'batch'"):
         net(pts, statistics="batch")
+
+
+def test_first_statistics_normalise_the_batch_by_the_first_cloud(small_config, randomise_batch_norm):
+    """statistics="first": the first cloud comes out as with its own ("view") statistics, every other cloud
+    with those same statistics on the fused path; the running statistics come back, also after an error."""
+    net = ContactGraspNet(small_config())
+    randomise_batch_norm(net)
+    net.eval()
+    before = {k: v.clone() for k, v in net.state_dict().items()}
+    a, b = torch.rand(1, 1024, 3) * 0.3, torch.rand(1, 1024, 3) * 0.2
+    with torch.inference_mode():
+        first = net(torch.cat([a, b]), statistics="first")
+        view = net(torch.cat([a, b]), statistics="view")
+        twice = net(torch.cat([a, a]), statistics="first")
+        with net.statistics_of(a):
+            b_unfused = net.predict_heads(*(lambda g: (g, net.encode(g, fused=False)))(net.group(net.sample(b))))
+    for out in (first, twice):
+        torch.testing.assert_close(out.score_logits[:1], view.score_logits[:1], rtol=1e-3, atol=2e-4)
+        torch.testing.assert_close(out.z2[:1], view.z2[:1], rtol=1e-3, atol=2e-4)
+    torch.testing.assert_close(twice.width_logits[1:], view.width_logits[:1], rtol=1e-3, atol=2e-4)
+    torch.testing.assert_close(first.score_logits[1:], b_unfused.score_logits, rtol=1e-3, atol=2e-4)
+    assert (first.score_logits[1:] - view.score_logits[1:]).abs().max() > 1e-3   # b's own statistics differ
+    with pytest.raises(RuntimeError, match="inside"):
+        with net.statistics_of(a):
+            raise RuntimeError("inside")
+    for k, v in net.state_dict().items():
+        torch.testing.assert_close(v, before[k], rtol=0, atol=0)
+    with pytest.raises(ValueError, match=r"statistics_of: expected one cloud \(1, N, 3\), got \(2, 1024, 3\)"):
+        with net.statistics_of(torch.cat([a, a])):
+            pass
 
 
 def test_training_mode_backpropagates_to_all_parameters(small_config):
