@@ -78,6 +78,25 @@ def up_in_camera(R_WC) -> np.ndarray:
     return np.asarray(R_WC, dtype=np.float64).T @ np.array([0.0, 0.0, 1.0])
 
 
+def in_frames(v: np.ndarray, g: np.ndarray, X: np.ndarray, translate: bool) -> np.ndarray:
+    """Rows v (P, 3) expressed in the frames X[g] ((F, 4, 4) poses; points if ``translate``, else directions),
+    for grasp (frame) indices g (P,) in ascending order: one matrix product per frame."""
+    out = np.empty_like(v)
+    bounds = np.searchsorted(g, np.arange(len(X) + 1))
+    for i in np.flatnonzero(np.diff(bounds)):
+        s, e = bounds[i], bounds[i + 1]
+        np.matmul(v[s:e] - X[i, :3, 3] if translate else v[s:e], X[i, :3, :3], out=out[s:e])
+    return out
+
+
+def pairs_within(centres: np.ndarray, tree: cKDTree, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Every pair (i, j) of a centre i (C, 3) and a point j of ``tree`` within ``radius`` (m) of each other,
+    sorted by i: two index arrays (P,)."""
+    pairs = cKDTree(centres).sparse_distance_matrix(tree, radius, output_type="ndarray")
+    order = np.argsort(pairs["i"], kind="stable")
+    return pairs["i"][order].astype(np.int64), pairs["j"][order].astype(np.int64)
+
+
 def pca_normals(points: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
     """Unoriented unit normals (M, 3): the direction of least spread of each row of ``neighbours`` (M, k),
     indices into ``points`` (N, 3)."""

@@ -26,7 +26,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from grasping import gripper
-from grasping.cloud import pca_normals
+from grasping.cloud import in_frames, pairs_within, pca_normals
 from grasping.types import GraspSet
 
 FRICTION = 0.5
@@ -85,31 +85,19 @@ class _Grid:
         self.centres = (keys[self.order[self.starts]] + 0.5) * CELL
         self.tree = cKDTree(self.centres)
 
-    def near(self, centre_tree: cKDTree, radius: float, X: np.ndarray,
+    def near(self, centres: np.ndarray, radius: float, X: np.ndarray,
              may_hold: Callable[[np.ndarray, np.ndarray, float], np.ndarray]) -> tuple[np.ndarray, ...]:
-        """The points that may matter to each grasp (centre i of ``centre_tree``, pose X[i]): those of the cells
+        """The points that may matter to each grasp (centre i (G, 3), pose X[i]): those of the cells
         within ``radius`` (m) of its centre that ``may_hold(g, c_G, grow)`` keeps (the cells' centres c_G in the
         grasp frames X[g], every point of a cell within ``grow`` of its centre). Returns, by grasp, the
         grasp index (P,) ascending, the point in that grasp's frame G (P, 3) and the point's index (P,)."""
-        pairs = centre_tree.sparse_distance_matrix(self.tree, radius + self.HALF_DIAGONAL, output_type="ndarray")
-        order = np.argsort(pairs["i"], kind="stable")
-        g, c = pairs["i"][order].astype(np.int64), pairs["j"][order].astype(np.int64)
-        keep = may_hold(g, _to_frames(self.centres[c], g, X, translate=True), self.HALF_DIAGONAL)
+        g, c = pairs_within(centres, self.tree, radius + self.HALF_DIAGONAL)
+        keep = may_hold(g, in_frames(self.centres[c], g, X, translate=True), self.HALF_DIAGONAL)
         g, c = g[keep], c[keep]
         counts = self.counts[c]
         g = np.repeat(g, counts)
         j = self.order[np.repeat(self.starts[c] - np.cumsum(counts) + counts, counts) + np.arange(len(g))]
-        return g, _to_frames(self.points[j], g, X, translate=True), j
-
-
-def _to_frames(v: np.ndarray, g: np.ndarray, X: np.ndarray, translate: bool) -> np.ndarray:
-    """Rows v (P, 3) in the frames X[g] (points if ``translate``, else directions), g (P,) ascending."""
-    out = np.empty_like(v)
-    bounds = np.searchsorted(g, np.arange(len(X) + 1))
-    for i in np.flatnonzero(np.diff(bounds)):
-        s, e = bounds[i], bounds[i + 1]
-        np.matmul(v[s:e] - X[i, :3, 3] if translate else v[s:e], X[i, :3, :3], out=out[s:e])
-    return out
+        return g, in_frames(self.points[j], g, X, translate=True), j
 
 
 def check_grasps(grasps: GraspSet, points: np.ndarray, opening_margin: float = gripper.COMMAND_MARGIN,
@@ -155,8 +143,7 @@ def check_grasps(grasps: GraspSet, points: np.ndarray, opening_margin: float = g
     own = grasps.segment_ids
     for s in range(0, n, GRASP_BLOCK):
         block = np.arange(s, min(s + GRASP_BLOCK, n))
-        centre_tree = cKDTree(centres[block])
-        g, p_G, _ = grid.near(centre_tree, reach, grasps.X[block],
+        g, p_G, _ = grid.near(centres[block], reach, grasps.X[block],
                               lambda g, c_G, grow: hand.near(c_G, commanded[block][g], grow=grow))
         keep = hand.near(p_G, commanded[block][g])
         found = [(g[keep], p_G[keep])]
@@ -164,7 +151,7 @@ def check_grasps(grasps: GraspSet, points: np.ndarray, opening_margin: float = g
             # the hidden space behind each observed point of a segment: samples every SHADOW_STEP along its
             # camera ray, as deep as its segment allows (the grasp's own segment or another one)
             g, s_G, j = source_grid.near(
-                centre_tree, reach + deepest, grasps.X[block],
+                centres[block], reach + deepest, grasps.X[block],
                 lambda g, c_G, grow: hand.near(c_G, commanded[block][g], grow=grow + deepest))
             if segments is None:
                 depth = np.full(len(g), own_shadow_depth)
@@ -172,7 +159,7 @@ def check_grasps(grasps: GraspSet, points: np.ndarray, opening_margin: float = g
                 depth = np.where(labels[sources[j]] == own[block][g], own_shadow_depth, shadow_depth)
             keep = np.flatnonzero((depth > 0) & hand.near(s_G, commanded[block][g], grow=depth))
             g, s_G, depth = g[keep], s_G[keep], depth[keep]
-            u_G = _to_frames(rays[j[keep]], g, grasps.X[block], translate=False)
+            u_G = in_frames(rays[j[keep]], g, grasps.X[block], translate=False)
             for step in steps:
                 deep = np.flatnonzero(depth >= step - 1e-9)
                 if not len(deep):
