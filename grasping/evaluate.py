@@ -64,6 +64,8 @@ MIN_CURVE_GRASPS = 20
 """A point of the success-vs-coverage curve needs at least this many grasps above its threshold."""
 GROUND_TRUTH = "ground_truth"
 """The records' name of the ground-truth row (``--ground-truth``): no generator may take it."""
+NETWORK_ALONE = "network_alone"
+"""The records' name of the row ``--network-alone`` adds (as :mod:`grasping.evaluate_real` names it)."""
 
 
 class SceneGeometry:
@@ -139,10 +141,12 @@ def _labels_at(geo: SceneGeometry, X_WG: np.ndarray, openings: np.ndarray, mu: f
 
 
 def load_generators(checkpoint: str | None, device: str = "cpu", baseline: bool = True,
-                    rescorer: str | None = None, **settings) -> dict:
+                    rescorer: str | None = None, network_alone: bool = False, **settings) -> dict:
     """Contact-GraspNet from ``checkpoint`` (none: no such row) with the settings the checkpoint carries, any of
     them replaced by ``settings`` (InferenceConfig fields), and the antipodal baseline. ``rescorer``: a
-    re-scorer checkpoint for Contact-GraspNet (``grasping.rescore``; "" = the shipped one, None = none)."""
+    re-scorer checkpoint for Contact-GraspNet (``grasping.rescore``; "" = the shipped one, None = none).
+    ``network_alone`` adds the row ``network_alone``: the same network and settings without any step after its
+    selection (:meth:`InferenceConfig.network_alone`: one pass, its own widths, as the paper runs it)."""
     gens = {}
     if checkpoint:
         from grasping.contact_graspnet.inference import ContactGraspNetGenerator
@@ -151,6 +155,9 @@ def load_generators(checkpoint: str | None, device: str = "cpu", baseline: bool 
         gens["contact_graspnet"] = ContactGraspNetGenerator.from_checkpoint(
             checkpoint, device=device, **settings,
             rescorer=None if rescorer is None else GraspRescorer.from_checkpoint(rescorer or None))
+        if network_alone:
+            gens[NETWORK_ALONE] = ContactGraspNetGenerator.from_checkpoint(checkpoint, device=device,
+                                                                           **settings).network_alone()
     if baseline:
         from grasping.antipodal import AntipodalGenerator
 
@@ -446,6 +453,9 @@ def arguments() -> argparse.ArgumentParser:
     p.add_argument("--views", type=int, default=1, help="views per scene")
     p.add_argument("--no-physics", action="store_true")
     p.add_argument("--no-baseline", action="store_true")
+    p.add_argument("--network-alone", action="store_true",
+                   help="add the row network_alone: the checkpoint's network without the steps after it "
+                        "(one pass, its own widths, no open-wide retry in its labels)")
     p.add_argument("--ground-truth", action="store_true",
                    help=f"also a row {GROUND_TRUTH!r}: random ground-truth grasps of each object, checked as a "
                         "generator's (the ceiling these scenes put on any generator)")
@@ -476,7 +486,7 @@ def main(argv: list[str] | None = None) -> int:
     settings = inference_arguments(a)
     try:
         gens = load_generators(a.checkpoint, a.device, not a.no_baseline, a.rescorer if a.rescore else None,
-                               **settings)
+                               a.network_alone, **settings)
     except ValueError as e:  # an inference setting out of range, named
         raise SystemExit(f"error: {e}") from None
     if not gens and not a.ground_truth:
@@ -485,8 +495,10 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"--opening-margin must be >= 0 m, got {a.opening_margin}")
     if a.workers < 1:
         raise SystemExit(f"--workers must be >= 1, got {a.workers}")
+    # the network alone is scored at its own commanded opening: no fully-open retry in its labels
+    retry = {name: not a.no_open_wide_retry and name != NETWORK_ALONE for name in [*gens, GROUND_TRUTH]}
     records = evaluate(gens, Path(a.data), a.scenes, a.views, physics=not a.no_physics,
-                       opening_margin=a.opening_margin, open_wide_retry=not a.no_open_wide_retry, cache=a.cache,
+                       opening_margin=a.opening_margin, open_wide_retry=retry, cache=a.cache,
                        executor=a.executor, workers=a.workers, address=a.ray_address, ground_truth=a.ground_truth)
     summary = summarize(records)
     out = Path(a.out)
@@ -496,7 +508,7 @@ def main(argv: list[str] | None = None) -> int:
                                                   "inference": gens["contact_graspnet"].config.to_dict()
                                                   if "contact_graspnet" in gens else None,
                                                   "rescorer": (a.rescorer or "shipped") if a.rescore else None,
-                                                  "open_wide_retry": not a.no_open_wide_retry,
+                                                  "open_wide_retry": retry,
                                                   "generators": summary}, indent=1))
     (out / "records.json").write_text(json.dumps(records))
     plot(summary, out)

@@ -101,6 +101,16 @@ def test_evaluate_cli_writes_summary_and_plots(heldout, tmp_path):
     assert row["a"] == pytest.approx(gens["contact_graspnet"]["top1_analytic"])
     assert row["b"] == pytest.approx(gens["antipodal"]["top1_analytic"])
     assert "top1_physics" not in cmp["all"]
+    # the network alone beside it: one pass of the same network, scored without the open-wide retry
+    alone = tmp_path / "alone"
+    assert E.main(["--checkpoint", str(run / "checkpoint_last.pt"), "--data", str(heldout), "--out", str(alone),
+                   "--no-physics", "--network-alone", "--no-baseline"]) == 0
+    summary = json.loads((alone / "summary.json").read_text())
+    assert set(summary["generators"]) == {"contact_graspnet", "network_alone"}
+    assert summary["open_wide_retry"] == {"contact_graspnet": True, "network_alone": False, "ground_truth": True}
+    assert summary["generators"]["network_alone"]["n_objects"] == gens["contact_graspnet"]["n_objects"]
+    records = json.loads((alone / "records.json").read_text())
+    assert records["contact_graspnet"]["objects"] == objects   # the pipeline row is unchanged by it
 
 
 def test_worker_processes_give_the_records_of_one_process(heldout, tmp_path):
