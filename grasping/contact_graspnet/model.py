@@ -370,8 +370,11 @@ class ContactGraspNet(nn.Module):
         if statistics not in STATISTICS:
             raise ValueError(f"statistics: expected one of {', '.join(STATISTICS)}, got {statistics!r}")
         if statistics == "first" and not self.training:
-            with self.statistics_of(points[:1]):
-                return self.forward(points, block_dtype, "running")
+            first, measured = self.measured_statistics(points[:1])   # the first cloud: its "view" output
+            if points.shape[0] == 1:
+                return first
+            with self._normalised_by(measured):
+                return ContactGraspNetOutput.cat([first, self.forward(points[1:], block_dtype, "running")])
         if statistics == "view" and not self.training:
             if points.dim() == 3 and points.shape[0] > 1:
                 return ContactGraspNetOutput.cat([self.forward(points[i:i + 1], block_dtype, statistics)
@@ -382,40 +385,62 @@ class ContactGraspNet(nn.Module):
         geometry = self.group(self.sample(points))
         return self.predict_heads(geometry, self.encode(geometry, block_dtype=block_dtype))
 
+    def measured_statistics(self, points: Tensor) -> tuple[ContactGraspNetOutput, dict]:
+        """The output of the cloud ``points`` (1, N, 3) with its own batch-norm statistics (``statistics="view"``)
+        and those statistics, {batch norm: (mean, biased variance)} of its input there. Batch norm computes them
+        anyway: with momentum 1 its running buffers take them (the variance unbiased, over the input's rows),
+        and come back afterwards."""
+        if points.dim() != 3 or points.shape[0] != 1:
+            raise ValueError(f"statistics_of: expected one cloud (1, N, 3), got {tuple(points.shape)}")
+        norms = self._norms()
+        saved = [(m.training, m.track_running_stats, m.momentum, {k: v.clone() for k, v in m.named_buffers()})
+                 for m in norms]
+        rows = {}
+        hooks = [m.register_forward_hook(lambda m, inputs, _out: rows.__setitem__(m, inputs[0].shape[0]))
+                 for m in norms]
+        try:
+            for m in norms:
+                m.training, m.track_running_stats, m.momentum = True, True, 1.0
+            with torch.no_grad():
+                geometry = self.group(self.sample(points))
+                out = self.predict_heads(geometry, self.encode(geometry, fused=False))
+                measured = {m: (m.running_mean.clone(), m.running_var * ((rows[m] - 1) / rows[m])) for m in norms}
+        finally:
+            for h in hooks:
+                h.remove()
+            with torch.no_grad():
+                for m, (training, track, momentum, buffers) in zip(norms, saved, strict=True):
+                    m.training, m.track_running_stats, m.momentum = training, track, momentum
+                    for k, v in buffers.items():
+                        getattr(m, k).copy_(v)
+        return out, measured
+
     @contextlib.contextmanager
     def statistics_of(self, points: Tensor):
         """Context in which every batch norm normalises, as in eval mode, by the statistics (mean, biased
         variance) its input had when the cloud ``points`` (1, N, 3) ran alone with its own statistics; the
         running statistics come back on exit. A cloud then gives the output of ``statistics="view"``."""
-        if points.dim() != 3 or points.shape[0] != 1:
-            raise ValueError(f"statistics_of: expected one cloud (1, N, 3), got {tuple(points.shape)}")
-        norms = [m for m in self.modules() if isinstance(m, nn.modules.batchnorm._BatchNorm)]
-        measured = {}
+        with self._normalised_by(self.measured_statistics(points)[1]):
+            yield
 
-        def record(module: nn.Module, inputs: tuple[Tensor, ...], _output: Tensor) -> None:
-            x = inputs[0].detach()
-            x = x.transpose(0, 1).reshape(x.shape[1], -1)   # (C, rows)
-            measured[module] = (x.mean(dim=1), x.var(dim=1, unbiased=False))
-
-        hooks = [m.register_forward_hook(record) for m in norms]
-        try:
-            with torch.no_grad():
-                self.forward(points, statistics="view")
-        finally:
-            for h in hooks:
-                h.remove()
+    @contextlib.contextmanager
+    def _normalised_by(self, statistics: dict):
+        norms = self._norms()
         saved = [(m.running_mean.clone(), m.running_var.clone()) for m in norms]
         try:
             with torch.no_grad():
                 for m in norms:
-                    m.running_mean.copy_(measured[m][0])
-                    m.running_var.copy_(measured[m][1])
+                    m.running_mean.copy_(statistics[m][0])
+                    m.running_var.copy_(statistics[m][1])
             yield
         finally:
             with torch.no_grad():
                 for m, (mean, var) in zip(norms, saved, strict=True):
                     m.running_mean.copy_(mean)
                     m.running_var.copy_(var)
+
+    def _norms(self) -> list[nn.Module]:
+        return [m for m in self.modules() if isinstance(m, nn.modules.batchnorm._BatchNorm)]
 
     def sample(self, points: Tensor) -> Geometry:
         """Farthest point sampling of the centroids of every level."""
