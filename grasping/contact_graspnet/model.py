@@ -278,23 +278,6 @@ class GroupedMLP(PointMLP):
         return out.add_(b_last).relu_()
 
 
-class _own_statistics:
-    """Context in which every batch norm of ``module`` normalises by its input's statistics and leaves its
-    running statistics as they are (training mode without tracking); other layers (dropout) keep their mode."""
-
-    def __init__(self, module: nn.Module):
-        self.norms = [m for m in module.modules() if isinstance(m, nn.modules.batchnorm._BatchNorm)]
-
-    def __enter__(self) -> None:
-        self.saved = [(m.training, m.track_running_stats) for m in self.norms]
-        for m in self.norms:
-            m.training, m.track_running_stats = True, False
-
-    def __exit__(self, *exc) -> None:
-        for m, (training, track) in zip(self.norms, self.saved, strict=True):
-            m.training, m.track_running_stats = training, track
-
-
 @dataclass(frozen=True)
 class Blocks:
     """How the fused inference path splits grouped rows: about ``rows`` rows per block, spread over
@@ -379,9 +362,7 @@ class ContactGraspNet(nn.Module):
             if points.dim() == 3 and points.shape[0] > 1:
                 return ContactGraspNetOutput.cat([self.forward(points[i:i + 1], block_dtype, statistics)
                                                   for i in range(points.shape[0])])
-            geometry = self.group(self.sample(points))
-            with _own_statistics(self):
-                return self.predict_heads(geometry, self.encode(geometry, fused=False))
+            return self.measured_statistics(points)[0]
         geometry = self.group(self.sample(points))
         return self.predict_heads(geometry, self.encode(geometry, block_dtype=block_dtype))
 
