@@ -94,13 +94,23 @@ rescorer: $(STAMP)
 	$(RESCORE) data --data .cache/grasping/datasets/heldout_val --passes 8 --out .cache/grasping/rescore/val --workers 2
 	$(RESCORE) train --data .cache/grasping/rescore/train --val .cache/grasping/rescore/val --out .cache/grasping/rescore/rescorer.pt
 
+# The shipped network (8 passes, and its network-alone row) against the baseline and the ground truth.
 evaluate: $(STAMP)
-	$(BIN)/python -m grasping.evaluate --checkpoint .cache/grasping/runs/cpu_small/checkpoint_last.pt \
-	  --data .cache/grasping/datasets/heldout --scenes 40 --forward-passes 8 --workers 2 --ground-truth --out out/eval
+	$(BIN)/python -m grasping.evaluate --checkpoint models/contact_graspnet/contact_graspnet.pt \
+	  --data .cache/grasping/datasets/heldout --scenes 40 --forward-passes 8 --network-alone --workers 2 \
+	  --ground-truth --out out/eval
 
-ship:
-	mkdir -p models/contact_graspnet
-	cp .cache/grasping/runs/cpu_small/checkpoint_last.pt models/contact_graspnet/contact_graspnet.pt
+# The shipped network from a training checkpoint (SHIP_FROM; default: the one chosen on the tune split, model
+# card): score thresholds calibrated on heldout_mixed with view statistics, then the inference settings it
+# carries (local regions, 0.9-quantile widths); made in a temporary file, moved into place when complete.
+SHIP_FROM ?= models/contact_graspnet/runs/real_mixed_clear/checkpoint_0011700.pt
+SHIPPED := models/contact_graspnet/contact_graspnet.pt
+ship: $(STAMP)
+	$(GEN) scenes --split heldout --objects 150 --count 40 $(MIXED) --out .cache/grasping/datasets/heldout_mixed --workers 2
+	cp $(SHIP_FROM) $(SHIPPED).part
+	$(BIN)/python -m grasping.calibrate $(SHIPPED).part --norm-statistics view
+	$(BIN)/python -m grasping.carry_settings $(SHIPPED).part --local-regions --width-quantile 0.9
+	mv $(SHIPPED).part $(SHIPPED)
 	[ ! -f .cache/grasping/rescore/rescorer.pt ] || cp .cache/grasping/rescore/rescorer.pt models/contact_graspnet/rescorer.pt
 
 # Malformed scenario / experiment files and predict calls (tests/fuzzing.py): counts in out/fuzz.json.

@@ -200,7 +200,7 @@ def test_cloud_check_ranks_down_the_grasps_the_cloud_rules_out(scene_cloud):
     net = ContactGraspNet.from_checkpoint()  # the shipped network: a random one fails every check
     segs = scene_cloud.segments.copy()
     segs[segs == 0] = -1
-    raw = _gen(net).predict(scene_cloud.points_C, segments=segs, seed=2)
+    raw = _gen(net, voxel=0.0).predict(scene_cloud.points_C, segments=segs, seed=2)  # widths refined on every point
     checked = ContactGraspNetGenerator(net, seat_depth=0.0, voxel=0.0).predict(  # the check on every point
         scene_cloud.points_C, segments=segs, seed=2)
     gen = ContactGraspNetGenerator(net, seat_depth=0.0)
@@ -233,9 +233,10 @@ def test_top_down_preference_given_the_upward_direction(scene_cloud):
         assert (order != np.arange(len(order))).any()                       # the ranking changes
         np.testing.assert_allclose(ranked.scores, expected[order])
         np.testing.assert_allclose(ranked.X, plain.X[order])
-    # grasps from above move up the ranking
+    # grasps from above move up the ranking: the score-weighted share of downward approach rises
     top = ContactGraspNetGenerator(net, reorient_deg=0.0).predict(scene_cloud.points_C, segs, seed=2, up_C=up_C)
-    assert -(top.X[:10, :3, 2] @ up_C).mean() > -(plain.X[:10, :3, 2] @ up_C).mean()
+    assert np.average(-(top.X[:, :3, 2] @ up_C), weights=top.scores) > \
+        np.average(-(plain.X[:, :3, 2] @ up_C), weights=plain.scores)
     gen = ContactGraspNetGenerator(net)
     for bad in ([0.0, 0.0, 0.0], [0.0, 1.0], [np.nan, 0.0, 1.0]):
         with pytest.raises(ValueError, match="up_C must be a finite non-zero 3-vector"):

@@ -122,9 +122,14 @@ def test_evaluate_real_writes_rows_paired_with_the_baseline(lemon_cache, tmp_pat
     monkeypatch.setattr(real, "object_names", lambda split: ["lemon"])
     gens = ER.make_generators(rows=("antipodal", "network_alone"))
     assert list(gens) == ["network_alone", "antipodal"]
-    alone = gens["network_alone"]
-    c = alone.config
-    assert c.forward_passes == 1 and not c.refine_widths and not c.cloud_check and not c.local_regions and c.keep_best == 0
+    c = gens["network_alone"].config
+    assert c.forward_passes == 1 and not c.refine_widths and not c.cloud_check and c.keep_best == 0
+    assert c.top_down_weight == c.reorient_deg == c.level_deg == c.seat_depth == 0.0
+    # the network's own input and outputs as the checkpoint runs it: the same regions, statistics and widths
+    full = ER.make_generators(rows=("pipeline",))["pipeline"].config
+    assert full.forward_passes == 8 and full.refine_widths and full.cloud_check
+    for name in ("local_regions", "region_edge", "norm_statistics", "width_quantile", "score_threshold"):
+        assert getattr(c, name) == getattr(full, name), name
     res = ER.run("tune", None, tmp_path / "out", views=2, kinds=("single",), data_root=tmp_path / "data",
                  cache=lemon_cache, generators=gens, physics=False)
     rows = res["datasets"]["single"]["rows"]

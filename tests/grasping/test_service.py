@@ -113,10 +113,12 @@ def test_same_grasps_through_service_cli_and_python(server, scene, tmp_path):
     raw = httpx.post(f"{url}/v1/grasps", files={"depth": files["depth"].read_bytes(), "mask": files["mask"].read_bytes()},
                      data={"intrinsics": files["K"].read_text()}).json()
     assert len(direct) > 10
+    # the same grasps to float32 noise: batch norm's per-view statistics sum in an order that depends on the
+    # process's thread count (the tests run torch on one thread, the CLI and the service on the machine's)
     for other in (cli, served, grasps_from_document(raw)):
         assert len(other) == len(direct)
-        np.testing.assert_allclose(other.X, direct.X, atol=1e-6)
-        np.testing.assert_allclose(other.scores, direct.scores, atol=1e-6)
+        np.testing.assert_allclose(other.X, direct.X, atol=2e-5)
+        np.testing.assert_allclose(other.scores, direct.scores, atol=2e-5)
         np.testing.assert_array_equal(other.segment_ids, direct.segment_ids)
     assert len(in_B["grasps"]) == 5
     np.testing.assert_allclose(in_B["grasps"][0]["X_BG"], X_BC @ np.array(in_B["grasps"][0]["X_CG"]), atol=1e-12)
@@ -124,7 +126,7 @@ def test_same_grasps_through_service_cli_and_python(server, scene, tmp_path):
     body = {"depth": base64.b64encode(files["depth"].read_bytes()).decode(), "intrinsics": scene["K"],
             "mask": base64.b64encode(files["mask"].read_bytes()).decode(), "options": {"max_grasps": 3}}
     as_json = grasps_from_document(httpx.post(f"{url}/v1/grasps", json=body, timeout=60).json())
-    np.testing.assert_allclose(as_json.X, direct.X[:3], atol=1e-6)
+    np.testing.assert_allclose(as_json.X, direct.X[:3], atol=2e-5)
 
 
 def _npy(array) -> bytes:

@@ -1,4 +1,5 @@
 """Scenario files: good ones load into typed structs; bad ones give errors naming file, key and expectation."""
+import dataclasses
 import os
 import textwrap
 
@@ -176,7 +177,7 @@ def test_inference_settings_are_the_checkpoints_with_the_scenarios_on_top(tmp_pa
     generator the sequencer builds runs with exactly that."""
     from grasping.contact_graspnet.checkpoint import DEFAULT_CHECKPOINT, read_checkpoint, save_checkpoint
     from grasping.contact_graspnet.model import ContactGraspNet
-    from grasping.contact_graspnet.settings import InferenceConfig
+    from grasping.contact_graspnet.settings import InferenceConfig, checkpoint_inference
     from pickplace.sequencer import make_grasp_generator
 
     net = ContactGraspNet.from_checkpoint()
@@ -190,7 +191,13 @@ def test_inference_settings_are_the_checkpoints_with_the_scenarios_on_top(tmp_pa
     assert config == InferenceConfig(score_threshold=0.05, fallback_threshold=0.04, keep_best=7, reorient_deg=0.0,
                                      forward_passes=8)
     shipped = make_grasp_generator(load_scenario(write(tmp_path, "{}\n")).grasp_generator).config
-    assert shipped == InferenceConfig(forward_passes=8)  # a checkpoint without settings: the defaults
+    assert shipped == dataclasses.replace(checkpoint_inference(read_checkpoint(DEFAULT_CHECKPOINT)["metadata"]),
+                                          forward_passes=8)
+    bare_metadata = {k: v for k, v in read_checkpoint(DEFAULT_CHECKPOINT)["metadata"].items() if k != "inference"}
+    bare = save_checkpoint(net, tmp_path / "bare.pt", bare_metadata)
+    config = make_grasp_generator(load_scenario(write(tmp_path, f"grasp_generator: {{checkpoint: {bare}}}\n"))
+                                  .grasp_generator).config
+    assert config == InferenceConfig(forward_passes=8)  # a checkpoint without settings: the defaults
     with pytest.raises(ScenarioError, match=r"grasp_generator.inference.fallback_threshold: expected <= "
                                             r"score_threshold \(0.03\), got 0.04"):
         load_scenario(write(tmp_path, f"grasp_generator: {{checkpoint: {ckpt}, inference: {{score_threshold: 0.03}}}}\n"))
