@@ -8,7 +8,7 @@ with the station's finger controller (PD 2000 N/m, 40 N s/m, effort limit 40 N p
 coupled). The object is a free body at X_WO = X_OG^-1 made of rigid-hydroelastic convex pieces (convex
 parts as their hulls, the other parts decomposed by coacd), friction 0.8 / 0.7 like the simulator's
 objects, density 400 kg/m^3. Plant gravity is off; the pull is an external force m g on the object's
-centre of mass. SAP, 2 ms step.
+centre of mass. SAP, 2 ms step (halved where the solver diverges: :func:`simulate_stable`).
 
 Phases: open at ``opening`` (0.1 s), close (0.5 s), then a pull of 1 g along each of +-x_G, +-y_G, +-z_G
 (0.25 s each, in that order, starting with -z_G: out of the hand). Held = still in the gripper after all six
@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import functools
 import json
+import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,6 +39,7 @@ from grasping.data.annotate import (
 )
 from grasping.data.objects import ProceduralObject, object_id
 
+log = logging.getLogger(__name__)
 REPO = Path(__file__).resolve().parents[2]
 HAND_URDF = REPO / "models" / "franka_description" / "urdf" / "panda_hand.urdf"
 DENSITY = 400.0
@@ -94,7 +96,8 @@ def _geometry_ids(plant, body) -> frozenset:
     return frozenset(plant.GetCollisionGeometriesForBody(body))
 
 
-def build_rig(obj: ProceduralObject) -> GraspRig:
+def build_rig(obj: ProceduralObject, time_step: float = TIME_STEP) -> GraspRig:
+    """The rig of one object (module docstring), simulated with a discrete ``time_step`` (s)."""
     from pydrake.common import MemoryFile
     from pydrake.geometry import (  # noqa: F401
         AddCompliantHydroelasticProperties,
@@ -113,7 +116,7 @@ def build_rig(obj: ProceduralObject) -> GraspRig:
 
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(
-        time_step=TIME_STEP, contact_model="hydroelastic_with_fallback", discrete_contact_approximation="sap"),
+        time_step=time_step, contact_model="hydroelastic_with_fallback", discrete_contact_approximation="sap"),
         builder)
     parser = Parser(plant)
     pm = parser.package_map()
@@ -246,16 +249,40 @@ def _com_W(plant, plant_context, rig) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=16)
-def _rig_for(oid: str, cache: str) -> GraspRig:
+def _rig_for(oid: str, cache: str, time_step: float = TIME_STEP) -> GraspRig:
     """The rig of one object, kept for the 16 last: an evaluation checks each row's top-1 of every visible object of
     a scene (up to 12) in turn, and a rig costs a convex decomposition (seconds for a household scan)."""
-    return build_rig(cached_object(oid, cache))
+    return build_rig(cached_object(oid, cache), time_step)
+
+
+STEP_HALVINGS = 2
+"""Where the 2 ms step diverges, the grasp is simulated again at half the step, at most this many times."""
+
+
+def simulate_stable(oid: str, X_OG: np.ndarray, opening: float, cache: str | Path = DEFAULT_CACHE) -> dict:
+    """:func:`simulate_grasp` on the object's rig, again at half the time step where the discrete solver's state
+    turns non-finite (seen with the 20 g scissors scan closing at 40 N: at 1 ms the same grasp simulates and
+    slips out). The result also names the ``time_step`` (s) that ran; ``diverged`` is True, and the grasp not
+    held, where every step up to ``STEP_HALVINGS`` halvings diverged."""
+    step = TIME_STEP
+    for _ in range(STEP_HALVINGS + 1):
+        try:
+            return {**simulate_grasp(_rig_for(oid, str(cache), step), X_OG, opening), "time_step": step,
+                    "diverged": False}
+        except RuntimeError as e:
+            if "non-finite" not in str(e):
+                raise
+            step /= 2
+    log.warning("physics check of %s: the simulation diverged at every time step down to %g s; counted as "
+                "not held", oid, 2 * step)
+    return {"held": False, "firm": False, "displacement": float("nan"), "final_opening": float("nan"),
+            "time_step": 2 * step, "diverged": True}
 
 
 def check_grasps(oid: str, X_OG: np.ndarray, openings: np.ndarray, cache: str | Path = DEFAULT_CACHE) -> list[dict]:
-    """Physics results for several grasps of one object (procedural, or a mesh imported into ``cache``)."""
-    rig = _rig_for(oid, str(cache))
-    return [simulate_grasp(rig, X, float(o)) for X, o in zip(X_OG, openings, strict=True)]
+    """Physics results for several grasps of one object (procedural, or a mesh imported into ``cache``):
+    :func:`simulate_stable` of each."""
+    return [simulate_stable(oid, X, float(o), cache) for X, o in zip(X_OG, openings, strict=True)]
 
 
 def _agreement_task(args):

@@ -62,3 +62,25 @@ def test_agreement_summary():
     for r, firm in zip(recs, (False, True, False)):
         r["firm"] = firm
     assert physics.summarize_agreement(recs)["firm_given_positive"] == 0.0
+
+
+# A grasp of the 20 g scissors scan (the real-object test split's clutter, 2026-12-24) at which SAP's 2 ms step
+# turns the state non-finite; at 1 ms it simulates and the scissors slip out.
+SCISSORS_X_OG = np.array([[-0.8839334330356902, -0.4593305990699244, 0.08761898606925106, -0.0015691803076197386],
+                          [-0.46748456222526175, 0.8724266963689992, -0.142582760331429, -0.005542750245354673],
+                          [-0.010948517835519311, -0.1669941921766702, -0.9858970888163057, 0.12294887936857984],
+                          [0.0, 0.0, 0.0, 1.0]])
+SCISSORS_OPENING = 0.0669043876463145
+
+
+def test_a_diverging_simulation_runs_again_at_a_finer_step(tmp_path):
+    from grasping.data import real
+    from grasping.data.objects import import_mesh
+
+    import_mesh(real.OBJECTS_DIR / "scissors" / "visual.obj", real.mesh_dir(tmp_path), name="scissors")
+    oid = f"{real.MESH_PREFIX}-scissors"
+    with pytest.raises(RuntimeError, match="non-finite"):
+        physics.simulate_grasp(physics._rig_for(oid, str(tmp_path)), SCISSORS_X_OG, SCISSORS_OPENING)
+    result = physics.simulate_stable(oid, SCISSORS_X_OG, SCISSORS_OPENING, tmp_path)
+    assert result["time_step"] == physics.TIME_STEP / 2 and not result["diverged"]
+    assert not result["held"] and np.isfinite(result["displacement"]) and result["displacement"] > 0.05
