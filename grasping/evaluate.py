@@ -16,7 +16,8 @@ grasps per segment. Each predicted grasp gets
   paper's "still in the gripper after a shaking motion"; ``top1_physics_firm`` also asks that the object did
   not move more than 2 cm in the hand).
 
-Outputs in ``--out``: ``summary.json`` (per generator: top-1 / top-10 precision per object by analytic
+Outputs in ``--out``: ``scenes.jsonl`` (each scene's records as it finishes; the same command again resumes
+there), ``summary.json`` (per generator: top-1 / top-10 precision per object by analytic
 label, top-1 physics success, each top-1 rate's Wilson 95 % interval under ``ci95``, coverage, the
 success-vs-coverage curve; and, under ``graspable``, the same precisions over the visible objects that have at least one ground-truth grasp clear of their scene: an
 object too large for the hand, or boxed in by its neighbours, fails every generator's top-1 alike; under
@@ -35,6 +36,7 @@ records are those of one worker.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -56,6 +58,7 @@ from grasping.data.annotate import (
     hand_collision,
     pad_rays,
 )
+from grasping.files import append_line, drop_torn_tail, read_jsonl
 from grasping.parallel import add_executor_arguments
 
 COVERAGE_RADIUS = 0.02
@@ -169,14 +172,19 @@ def evaluate(generators: dict, data_dir: Path, n_scenes: int | None = None, view
              physics: bool = True, seed: int = 0, progress: bool = True,
              opening_margin: float = gripper.COMMAND_MARGIN, open_wide_retry: bool | dict = True,
              cache: str | Path = S.DEFAULT_CACHE, executor: str = "serial", workers: int = 1,
-             address: str | None = None, ground_truth: bool = False) -> dict:
+             address: str | None = None, ground_truth: bool = False, journal: str | Path | None = None) -> dict:
     """Run every generator on the scenes; returns per-generator raw records (and, with ``ground_truth``,
     those of the scenes' own ground-truth grasps under ``GROUND_TRUTH``, see ``_ground_truth_rows``).
 
     With ``workers`` > 1 (``executor`` local or ray, :mod:`grasping.parallel`) the scenes run in worker
     processes, each with its own copy of the generators (torch on one thread); the records are merged in
     scene order and do not depend on the worker count (scene i's seed is ``seed + i``). ``open_wide_retry``
-    is one setting for every row or {row name: setting} (rows not named retry)."""
+    is one setting for every row or {row name: setting} (rows not named retry).
+
+    ``journal``: a JSON-lines file that each scene's records are appended to as it finishes (one fsynced line
+    each); rerun with the same file, the scenes already there are read back and only the others evaluated.
+    Its first line describes the run (scenes, generators with their settings and weights, seed, checks): a
+    journal of another run is a ValueError naming the file."""
     from tqdm import tqdm
 
     from grasping.parallel import map_tasks
@@ -186,15 +194,60 @@ def evaluate(generators: dict, data_dir: Path, n_scenes: int | None = None, view
         raise FileNotFoundError(f"no scenes in {data_dir}")
     if GROUND_TRUTH in generators:
         raise ValueError(f"a generator may not be named {GROUND_TRUTH!r}: that is the ground-truth row's name")
+    run = {"scenes": [f.name for f in files], "generators": {n: _describe(g) for n, g in generators.items()},
+           "views_per_scene": views_per_scene, "physics": physics, "seed": seed, "opening_margin": opening_margin,
+           "open_wide_retry": open_wide_retry, "ground_truth": ground_truth}
+    done = _read_journal(Path(journal), run) if journal is not None else {}
     tasks = [(generators, str(path), si, views_per_scene, physics, seed + si, opening_margin, open_wide_retry,
-              str(cache), ground_truth) for si, path in enumerate(files)]
-    records = _empty_records(generators, ground_truth)
+              str(cache), ground_truth) for si, path in enumerate(files) if si not in done]
     parts = map_tasks(_evaluate_scene, tasks, executor=executor, workers=workers, ordered=True, address=address)
-    for _, part in tqdm(parts, total=len(tasks), desc="scenes", file=sys.stderr, disable=not progress):
-        for name, rec in part.items():
+    for i, part in tqdm(parts, total=len(tasks), desc="scenes", file=sys.stderr, disable=not progress):
+        si = tasks[i][2]
+        done[si] = part
+        if journal is not None:
+            append_line(journal, json.dumps({"scene": si, "file": files[si].name, "records": part}) + "\n")
+    records = _empty_records(generators, ground_truth)
+    for si in sorted(done):
+        for name, rec in done[si].items():
             for key, rows in rec.items():
                 records[name][key].extend(rows)
     return records
+
+
+def _describe(generator) -> dict:
+    """What makes a generator's grasps (the journal's record of a run): its class, its settings and, for a
+    network, the digest of its weights."""
+    out = {"type": f"{type(generator).__module__}.{type(generator).__qualname__}"}
+    config = getattr(generator, "config", None)
+    if dataclasses.is_dataclass(config):
+        out["config"] = dataclasses.asdict(config)
+    model = getattr(generator, "model", None)
+    if hasattr(model, "state_dict"):
+        from grasping.contact_graspnet.checkpoint import tensor_digest
+
+        out["weights"] = tensor_digest(model.state_dict())
+        out["rescorer"] = None if getattr(generator, "rescorer", None) is None else \
+            tensor_digest(generator.rescorer.state_dict())
+    else:
+        out["settings"] = {k: v for k, v in sorted(vars(generator).items())
+                           if isinstance(v, (bool, int, float, str, tuple, type(None)))}
+    return out
+
+
+def _read_journal(path: Path, run: dict) -> dict[int, dict]:
+    """The scenes' records that the journal ``path`` holds, by scene index; a new journal starts with ``run``."""
+    run = json.loads(json.dumps(run))  # as it reads back: tuples as lists
+    drop_torn_tail(path)
+    rows = read_jsonl(path)
+    if not rows:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({"run": run}) + "\n")
+        return {}
+    if rows[0].get("run") != run:
+        differ = sorted(k for k in run if rows[0].get("run", {}).get(k) != run[k])
+        raise ValueError(f"{path}: a journal of another run (it differs in {', '.join(differ) or 'its header'}); "
+                         "remove it to start again, or write to another folder")
+    return {int(r["scene"]): r["records"] for r in rows[1:]}
 
 
 def _empty_records(generators: dict, ground_truth: bool) -> dict:
@@ -497,12 +550,15 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"--workers must be >= 1, got {a.workers}")
     # the network alone is scored at its own commanded opening: no fully-open retry in its labels
     retry = {name: not a.no_open_wide_retry and name != NETWORK_ALONE for name in [*gens, GROUND_TRUTH]}
-    records = evaluate(gens, Path(a.data), a.scenes, a.views, physics=not a.no_physics,
-                       opening_margin=a.opening_margin, open_wide_retry=retry, cache=a.cache,
-                       executor=a.executor, workers=a.workers, address=a.ray_address, ground_truth=a.ground_truth)
-    summary = summarize(records)
     out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        records = evaluate(gens, Path(a.data), a.scenes, a.views, physics=not a.no_physics,
+                           opening_margin=a.opening_margin, open_wide_retry=retry, cache=a.cache,
+                           executor=a.executor, workers=a.workers, address=a.ray_address,
+                           ground_truth=a.ground_truth, journal=out / "scenes.jsonl")
+    except ValueError as e:  # a journal of another run in --out, named
+        raise SystemExit(f"error: {e}") from None
+    summary = summarize(records)
     (out / "summary.json").write_text(json.dumps({"data": str(a.data), "checkpoint": a.checkpoint,
                                                   "split": meta.get("split"), "opening_margin": a.opening_margin,
                                                   "inference": gens["contact_graspnet"].config.to_dict()

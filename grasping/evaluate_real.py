@@ -18,7 +18,8 @@ every visible object's top-1, coverage):
 - ``antipodal``: the baseline (:mod:`grasping.antipodal`);
 - ``ground_truth``: random ground-truth grasps of each object (the ceiling these views put on any generator).
 
-Outputs in ``--out``/``<split>``: each dataset's ``records.json``, ``summary.json`` and plots (as
+Outputs in ``--out``/``<split>``: each dataset's ``scenes.jsonl`` (each scene's records as it finishes: a rerun
+with the same settings resumes there), ``records.json``, ``summary.json`` and plots (as
 ``grasping.evaluate``), ``report.md`` (rates with Wilson intervals, paired exact McNemar tests against the
 baseline, the per-object table, the share of top-1 hands that are not clear at the commanded opening) and
 ``evaluation_real.json``; ``--write-card FILE`` copies the latter for the model card.
@@ -158,12 +159,11 @@ def run(split: str, checkpoint: str | None, out: Path, views: int = 3, clutter_s
         meta = real.generate(data, split, kind, n_scenes, n_views, seed=seed, cache=cache, workers=workers,
                       executor=executor)
         t0 = time.perf_counter()
+        folder = out / split / kind
         records = evaluate(gens, data, views_per_scene=n_views, physics=physics, seed=seed, cache=cache,
                            executor=executor, workers=workers, ground_truth=ground_truth,
-                           open_wide_retry={"network_alone": False})
+                           open_wide_retry={"network_alone": False}, journal=folder / "scenes.jsonl")
         summary = summarize(records)
-        folder = out / split / kind
-        folder.mkdir(parents=True, exist_ok=True)
         (folder / "records.json").write_text(json.dumps(records))
         (folder / "summary.json").write_text(json.dumps(summary, indent=1))
         plot(summary, folder)

@@ -16,7 +16,6 @@ import dataclasses
 import json
 import logging
 import math
-import os
 import subprocess
 import time
 import typing
@@ -28,7 +27,8 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
-from grasping.files import write_atomically
+from grasping.files import append_line, drop_torn_tail, write_atomically
+from grasping.files import read_jsonl as read_results
 from grasping.system import GraspGeneratorSystem
 from pickplace.feasibility import GraspFilterSystem
 from pickplace.perception import PerceptionSystem
@@ -343,42 +343,6 @@ def run_scene(scene_path: Path, scene_index: int, generator: str, config: Experi
     return out
 
 
-def read_results(path: Path) -> list[dict]:
-    if not Path(path).is_file():
-        return []
-    rows = []
-    for i, line in enumerate(Path(path).read_text().splitlines()):
-        if line.strip():
-            try:
-                rows.append(json.loads(line))
-            except json.JSONDecodeError as e:
-                raise ValueError(f"{path}:{i + 1}: not a JSON line ({e}); remove the broken line to resume") from None
-    return rows
-
-
-def drop_torn_tail(path: Path) -> bool:
-    """Remove a last line that an interrupted append left unfinished (no newline, not JSON), so that a resumed
-    run redoes that attempt; True if one was removed. Broken lines elsewhere are left for read_results to
-    report."""
-    path = Path(path)
-    if not path.is_file():
-        return False
-    data = path.read_bytes()
-    if not data or data.endswith(b"\n"):
-        return False
-    start = data.rfind(b"\n") + 1
-    try:
-        json.loads(data[start:])
-        return False  # complete, only its newline is missing
-    except (json.JSONDecodeError, UnicodeDecodeError):
-        pass
-    with open(path, "r+b") as f:
-        f.truncate(start)
-    log.warning("%s: dropped an unfinished last line (%d bytes) left by an interrupted run; that attempt is redone",
-                path, len(data) - start)
-    return True
-
-
 def finished_attempts(out_dir: Path) -> int:
     """Attempts recorded so far in `out_dir`'s per-scene files (``attempts/<scene>.jsonl``, appended as each
     attempt ends; the merged ``attempts.jsonl`` is only rewritten when a run completes)."""
@@ -406,18 +370,10 @@ def json_line(row: dict) -> str:
 
 
 def append_result(path: Path, row: dict) -> None:
-    """Appends `row` as one line with a single write and waits until it is on disk (fsync), so that a kill
-    leaves every earlier row intact and at most this one torn (drop_torn_tail removes it on resume)."""
+    """Appends `row` as one line of strict JSON that reaches the disk whole or torn (grasping.files.append_line;
+    drop_torn_tail removes a torn one on resume)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    data = json_line(row).encode()
-    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-    try:
-        written = os.write(fd, data)
-        while written < len(data):  # a regular file takes it at once; a short write is finished, never dropped
-            written += os.write(fd, data[written:])
-        os.fsync(fd)
-    finally:
-        os.close(fd)
+    append_line(path, json_line(row))
 
 
 def _scene_task(task):

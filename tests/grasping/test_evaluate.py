@@ -8,6 +8,7 @@ import pytest
 from grasping import evaluate as E
 from grasping import gripper
 from grasping import train as T
+from grasping.antipodal import AntipodalGenerator
 from grasping.data import scenes as S
 from grasping.data.tiny import make_tiny_dataset
 
@@ -213,3 +214,44 @@ def test_best_of_proposals_is_the_rate_a_perfect_ranking_reaches():
     assert s["top1_physics"] == 0.25
     assert s["best_of_proposals"]["all"] == {"analytic": 0.75, "physics": 0.5}
     assert s["best_of_proposals"]["graspable"] == {"analytic": pytest.approx(2 / 3), "physics": pytest.approx(2 / 3)}
+
+
+class _CountingAntipodal(AntipodalGenerator):
+    """The baseline, counting its predict calls (one per view)."""
+
+    calls = 0
+
+    def predict(self, *args, **kwargs):
+        type(self).calls += 1
+        return super().predict(*args, **kwargs)
+
+
+def _without_timings(records: dict) -> dict:
+    for rec in records.values():
+        for row in rec["coverage"]:
+            assert row.pop("seconds") >= 0.0
+    return records
+
+
+def test_a_journal_resumes_a_run_where_it_stopped(heldout, tmp_path):
+    """Each scene's records reach the journal as it finishes; a rerun reads them back, evaluates only the scenes
+    missing (a torn last line among them), and gives the records of an uninterrupted run."""
+    data = tmp_path / "three"
+    S.generate_dataset(data, split="heldout", n_objects=12, n_scenes=3, n_views=1, cache=heldout.parent / "cache",
+                       executor="serial", workers=1, n_store=4096)
+    journal = tmp_path / "out" / "scenes.jsonl"
+    kwargs = {"physics": False, "progress": False, "cache": heldout.parent / "cache", "journal": journal}
+    full = E.evaluate({"antipodal": _CountingAntipodal()}, data, **kwargs)
+    lines = journal.read_text().splitlines()
+    assert len(lines) == 4 and json.loads(lines[0])["run"]["scenes"] == ["scene_000000.npz", "scene_000001.npz",
+                                                                         "scene_000002.npz"]
+    journal.write_text("\n".join(lines[:3]) + "\n" + lines[3][:40])  # killed while writing the third scene
+    _CountingAntipodal.calls = 0
+    resumed = E.evaluate({"antipodal": _CountingAntipodal()}, data, **kwargs)
+    assert _CountingAntipodal.calls == 1
+    assert len(journal.read_text().splitlines()) == 4
+    assert json.dumps(_without_timings(resumed), sort_keys=True) == json.dumps(_without_timings(full), sort_keys=True)
+    with pytest.raises(ValueError, match=r"scenes.jsonl: a journal of another run \(it differs in seed\)"):
+        E.evaluate({"antipodal": _CountingAntipodal()}, data, seed=1, **kwargs)
+    with pytest.raises(ValueError, match=r"differs in generators"):
+        E.evaluate({"antipodal": _CountingAntipodal(max_grasps=10)}, data, **kwargs)
