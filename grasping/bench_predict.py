@@ -7,10 +7,10 @@ object"), and the five-object table (``table_top_primitives``) seen from 1 m ("c
 frames at 640x480, and the clutter also at 160x120, 320x240 and 1280x960 to show how the cost grows with the
 cloud. One object is the target (segment 0), the others obstacles (-2), the table none (-1), as the pick
 sequencer calls it. Generators: the shipped Contact-GraspNet with every step of the pipeline as pickplace runs
-it (8 pooled passes over the whole cloud), the same with local regions (one batch of the target's cube), the 8
-passes with the view's own batch-norm statistics (``norm_statistics="view"``: the first pass's, on the fused path),
-and the network alone (one pass, no steps after it), with batch norm's running statistics and with the cloud's
-own; the antipodal baseline for scale. Writes the ``## predict() end to
+it (8 pooled passes, local regions, batch norm by the view's own statistics: ``norm_statistics="view"``, the
+first pass's on the fused path), the same over the whole cloud with the view's and with the running statistics,
+and the network alone (one pass, no steps after it) as shipped and over the whole cloud with running statistics;
+the antipodal baseline for scale. Writes the ``## predict() end to
 end`` section of BENCHMARKS.md: medians of ``--runs`` runs after one warm-up.
 """
 
@@ -53,14 +53,18 @@ def generators() -> dict:
     from grasping.antipodal import AntipodalGenerator
     from grasping.contact_graspnet.inference import ContactGraspNetGenerator
 
-    return {
-        "pipeline, 8 passes, whole cloud": ContactGraspNetGenerator.from_checkpoint(forward_passes=8),
-        "pipeline, local region": ContactGraspNetGenerator.from_checkpoint(local_regions=True),
-        "pipeline, 8 passes, view statistics": ContactGraspNetGenerator.from_checkpoint(forward_passes=8,
-                                                                                      norm_statistics="view"),
-        "network alone": ContactGraspNetGenerator.from_checkpoint().network_alone(),
-        "network alone, view statistics": ContactGraspNetGenerator.from_checkpoint(
-            norm_statistics="view").network_alone(),
+    return {  # each row names its settings: the rest are those the shipped checkpoint carries
+        "pipeline as pickplace runs it (8 passes, local regions, view statistics)":
+            ContactGraspNetGenerator.from_checkpoint(forward_passes=8, local_regions=True, norm_statistics="view"),
+        "pipeline, 8 passes, whole cloud, view statistics":
+            ContactGraspNetGenerator.from_checkpoint(forward_passes=8, local_regions=False, norm_statistics="view"),
+        "pipeline, 8 passes, whole cloud, running statistics":
+            ContactGraspNetGenerator.from_checkpoint(forward_passes=8, local_regions=False,
+                                                     norm_statistics="running"),
+        "network alone (1 pass, local regions, view statistics)":
+            ContactGraspNetGenerator.from_checkpoint(local_regions=True, norm_statistics="view").network_alone(),
+        "network alone, whole cloud, running statistics":
+            ContactGraspNetGenerator.from_checkpoint(local_regions=False, norm_statistics="running").network_alone(),
         "antipodal baseline": AntipodalGenerator(),
     }
 
