@@ -123,17 +123,17 @@ def test_shipped_records_match_the_model_cards_figures():
     """models/contact_graspnet/evaluation_records.json is the run behind evaluation.json, object by object."""
     root = C.Path(__file__).resolve().parents[2] / "models" / "contact_graspnet"
     figures = json.loads((root / "evaluation.json").read_text())["generators"]
-    for gen in ("contact_graspnet", "antipodal", "ground_truth"):
+    for gen in ("contact_graspnet", "network_alone", "antipodal", "ground_truth"):
         objects = C.load_objects(root / "evaluation_records.json", gen)
         s = figures[gen]
-        assert len(objects) == s["n_objects"] == 393
+        assert len(objects) == s["n_objects"] == 395
         for m in ("top1_analytic", "top1_physics", "top10_analytic"):
             assert np.mean([o[m] for o in objects.values()]) == pytest.approx(s[m], abs=1e-12)
         graspable = [o for o in objects.values() if o["n_gt"] > 0]
-        assert len(graspable) == s["graspable"]["n_objects"] == 353
+        assert len(graspable) == s["graspable"]["n_objects"] == 356
         assert np.mean([o["top1_physics"] for o in graspable]) == pytest.approx(s["graspable"]["top1_physics"])
         lo, hi = s["ci95"]["top1_physics"]
-        assert (lo, hi) == pytest.approx(C.wilson(sum(o["top1_physics"] for o in objects.values()), 393))
+        assert (lo, hi) == pytest.approx(C.wilson(sum(o["top1_physics"] for o in objects.values()), 395))
         # held (in the gripper after the pulls) includes firm (and still: moved less than 2 cm)
         assert all(o["top1_physics"] >= o["top1_physics_firm"] for o in objects.values())
         assert np.mean([o["top1_physics_firm"] for o in objects.values()]) == pytest.approx(s["top1_physics_firm"])
