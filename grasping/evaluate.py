@@ -216,7 +216,7 @@ def evaluate(generators: dict, data_dir: Path, n_scenes: int | None = None, view
 
 def _describe(generator) -> dict:
     """What makes a generator's grasps (the journal's record of a run): its class, its settings and, for a
-    network, the digest of its weights."""
+    network, the digest of its weights and the precision its settings resolve to on this machine."""
     out = {"type": f"{type(generator).__module__}.{type(generator).__qualname__}"}
     config = getattr(generator, "config", None)
     if dataclasses.is_dataclass(config):
@@ -226,6 +226,7 @@ def _describe(generator) -> dict:
         from grasping.contact_graspnet.checkpoint import tensor_digest
 
         out["weights"] = tensor_digest(model.state_dict())
+        out["block_dtype"] = str(getattr(generator, "block_dtype", ""))  # "auto" resolves per machine
         out["rescorer"] = None if getattr(generator, "rescorer", None) is None else \
             tensor_digest(generator.rescorer.state_dict())
     else:
@@ -241,7 +242,7 @@ def _read_journal(path: Path, run: dict) -> dict[int, dict]:
     rows = read_jsonl(path)
     if not rows:
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps({"run": run}) + "\n")
+        append_line(path, json.dumps({"run": run}) + "\n")
         return {}
     if rows[0].get("run") != run:
         differ = sorted(k for k in run if rows[0].get("run", {}).get(k) != run[k])
