@@ -75,12 +75,14 @@ TRAIN_REAL_CONFIG ?= grasping/configs/real_mixed_lr.yaml
 TRAIN_REAL_SCENES ?= 2000
 TRAIN_REAL_MIN ?= 40
 MIXED := --layout mixed --annotate-missing
+# The mixed held-out views: training's validation and the shipped network's score calibration.
+HELDOUT_MIXED = $(GEN) scenes --split heldout --objects 150 --count 40 $(MIXED) --out .cache/grasping/datasets/heldout_mixed --workers 2
 MIXED_A := --split train --objects 1200 $(MIXED) --out .cache/grasping/datasets/train_mixed
 MIXED_B := --split train --objects 2400 --meshes --seed 1 $(MIXED) --out .cache/grasping/datasets/train_mixed_b
 train-real: $(STAMP)
 	mkdir -p .cache/grasping
 	$(GEN) import-meshes models/training_meshes
-	$(GEN) scenes --split heldout --objects 150 --count 40 $(MIXED) --out .cache/grasping/datasets/heldout_mixed --workers 2
+	$(HELDOUT_MIXED)
 	$(GEN) scenes $(MIXED_A) --count $(TRAIN_REAL_MIN) --workers 2
 	$(GEN) scenes $(MIXED_B) --count $(TRAIN_REAL_MIN) --workers 2
 	( $(GEN) scenes $(MIXED_A) --count $(TRAIN_REAL_SCENES); $(GEN) scenes $(MIXED_B) --count $(TRAIN_REAL_SCENES) ) \
@@ -106,7 +108,7 @@ evaluate: $(STAMP)
 SHIP_FROM ?= models/contact_graspnet/runs/real_mixed_clear/checkpoint_0011700.pt
 SHIPPED := models/contact_graspnet/contact_graspnet.pt
 ship: $(STAMP)
-	$(GEN) scenes --split heldout --objects 150 --count 40 $(MIXED) --out .cache/grasping/datasets/heldout_mixed --workers 2
+	$(HELDOUT_MIXED)
 	cp $(SHIP_FROM) $(SHIPPED).part
 	$(BIN)/python -m grasping.calibrate $(SHIPPED).part --norm-statistics view
 	$(BIN)/python -m grasping.carry_settings $(SHIPPED).part --local-regions --width-quantile 0.9
