@@ -129,11 +129,7 @@ def test_worker_processes_give_the_records_of_one_process(heldout, tmp_path):
     two = E.evaluate(gens, data, executor="local", workers=2, **kwargs)
     assert set(two) == {"contact_graspnet"}
     assert {o["scene"] for o in one["contact_graspnet"]["objects"]} == {0, 1}
-    for records in (one, two):  # all but the timings
-        for rec in records.values():
-            for row in rec["coverage"]:
-                assert row.pop("seconds") >= 0.0
-    assert json.dumps(two, sort_keys=True) == json.dumps(one, sort_keys=True)
+    assert json.dumps(_without_timings(two), sort_keys=True) == json.dumps(_without_timings(one), sort_keys=True)
     with pytest.raises(SystemExit, match="--workers must be >= 1, got 0"):
         E.main(["--data", str(data), "--out", str(tmp_path / "e"), "--workers", "0"])
 

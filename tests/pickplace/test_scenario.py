@@ -181,9 +181,9 @@ def test_inference_settings_are_the_checkpoints_with_the_scenarios_on_top(tmp_pa
     from pickplace.sequencer import make_grasp_generator
 
     net = ContactGraspNet.from_checkpoint()
+    shipped_metadata = read_checkpoint(DEFAULT_CHECKPOINT)["metadata"]
     carried = InferenceConfig(score_threshold=0.05, fallback_threshold=0.04, keep_best=3)
-    ckpt = save_checkpoint(net, tmp_path / "calibrated.pt",
-                           {**read_checkpoint(DEFAULT_CHECKPOINT)["metadata"], "inference": carried.to_dict()})
+    ckpt = save_checkpoint(net, tmp_path / "calibrated.pt", {**shipped_metadata, "inference": carried.to_dict()})
     scenario = load_scenario(write(tmp_path, f"grasp_generator: {{checkpoint: {ckpt}, inference: "
                                              "{keep_best: 7, reorient_deg: 0}}\n"))
     assert scenario.grasp_generator.inference.given() == {"forward_passes": 8, "keep_best": 7, "reorient_deg": 0.0}
@@ -191,10 +191,8 @@ def test_inference_settings_are_the_checkpoints_with_the_scenarios_on_top(tmp_pa
     assert config == InferenceConfig(score_threshold=0.05, fallback_threshold=0.04, keep_best=7, reorient_deg=0.0,
                                      forward_passes=8)
     shipped = make_grasp_generator(load_scenario(write(tmp_path, "{}\n")).grasp_generator).config
-    assert shipped == dataclasses.replace(checkpoint_inference(read_checkpoint(DEFAULT_CHECKPOINT)["metadata"]),
-                                          forward_passes=8)
-    bare_metadata = {k: v for k, v in read_checkpoint(DEFAULT_CHECKPOINT)["metadata"].items() if k != "inference"}
-    bare = save_checkpoint(net, tmp_path / "bare.pt", bare_metadata)
+    assert shipped == dataclasses.replace(checkpoint_inference(shipped_metadata), forward_passes=8)
+    bare = save_checkpoint(net, tmp_path / "bare.pt", {k: v for k, v in shipped_metadata.items() if k != "inference"})
     config = make_grasp_generator(load_scenario(write(tmp_path, f"grasp_generator: {{checkpoint: {bare}}}\n"))
                                   .grasp_generator).config
     assert config == InferenceConfig(forward_passes=8)  # a checkpoint without settings: the defaults
