@@ -8,12 +8,14 @@ cheapest checks first:
 2. the open hand (at width + margin) swept from the pre-grasp to the grasp, and lifted, against the
    known static scene as analytic oriented boxes (`hand_collides_with_table` / `_bin` / `_obstacle`);
 3. the same swept hand against the observed point cloud with a cKDTree
-   (`hand_collides_with_cloud`; with per-point segment labels, the target's own points get the smaller
-   `target_margin`, points of the target segment between the fingers are expected, points of another
+   (`hand_collides_with_cloud`; with per-point segment labels, that reason means points of other segments,
+   and the target's own points get the smaller `target_margin` and their own reason,
+   `hand_collides_with_target`: the grasp's width or placement puts the hand inside the object it
+   grasps; points of the target segment between the fingers are expected, points of another
    segment there give `other_object_between_fingers`, and the lift is checked against the other
-   segments: `lift_collides_with_cloud`); with `open_wide_retry`, a grasp whose hand hits the cloud is
-   checked once more with the hand fully open (a predicted width that is too small puts a finger inside
-   the object), and keeps that opening (`GraspCandidate.opening`) if it passes;
+   segments: `lift_collides_with_cloud`); with `open_wide_retry`, a grasp whose hand hits the cloud or
+   the target is checked once more with the hand fully open (a predicted width that is too small puts a
+   finger inside the object), and keeps that opening (`GraspCandidate.opening`) if it passes;
 4. only for survivors, in score order: Drake InverseKinematics to the grasp (seeded from the current
    and the nominal configuration, cost: joint distance from the current one; first `ik_joint_margin`
    inside every joint limit, then at the limits: a wrist at its limit needs large joint steps to the
@@ -66,6 +68,7 @@ class Reason(str, Enum):
     HAND_COLLIDES_WITH_BIN = "hand_collides_with_bin"
     HAND_COLLIDES_WITH_OBSTACLE = "hand_collides_with_obstacle"
     HAND_COLLIDES_WITH_CLOUD = "hand_collides_with_cloud"
+    HAND_COLLIDES_WITH_TARGET = "hand_collides_with_target"
     OTHER_OBJECT_BETWEEN_FINGERS = "other_object_between_fingers"
     LIFT_COLLIDES_WITH_CLOUD = "lift_collides_with_cloud"
     IK_FAILED_GRASP = "ik_failed_grasp"
@@ -79,6 +82,7 @@ class Reason(str, Enum):
         return self.value
 
 
+_HAND_IN_CLOUD = (Reason.HAND_COLLIDES_WITH_CLOUD, Reason.HAND_COLLIDES_WITH_TARGET)
 _STATIC_REASON = {"table": Reason.HAND_COLLIDES_WITH_TABLE, "bin": Reason.HAND_COLLIDES_WITH_BIN,
                   "obstacle": Reason.HAND_COLLIDES_WITH_OBSTACLE}
 
@@ -380,11 +384,13 @@ def filter_grasps(scene: PlanningScene, grasps, q_current, cloud=None, *, segmen
     for i in order:
         c = candidates[i]
         reason = _cheap_checks(c, scene, scene_cloud, config, shapes, shoulder_W)
-        if reason is Reason.HAND_COLLIDES_WITH_CLOUD and config.open_wide_retry and c.opening < MAX_OPENING:
+        if reason in _HAND_IN_CLOUD and config.open_wide_retry and c.opening < MAX_OPENING:
             narrow, c.opening = c.opening, MAX_OPENING
-            reason = _cheap_checks(c, scene, scene_cloud, config, shapes, shoulder_W)
-            if reason is not None:
-                c.opening, reason = narrow, Reason.HAND_COLLIDES_WITH_CLOUD
+            retried = _cheap_checks(c, scene, scene_cloud, config, shapes, shoulder_W)
+            if retried is not None:
+                c.opening = narrow
+            else:
+                reason = None
         c.reason = reason if reason is not None else Reason.NOT_EVALUATED
         if reason is None:
             survivors.append(c)
@@ -453,8 +459,10 @@ def _cheap_checks(c: GraspCandidate, scene: PlanningScene, cloud: SceneCloud, co
                 # The target's own surface sits next to the pads by design: it gets target_margin (its
                 # noise is already in the width margin); everything else gets hand_margin.
                 others = cloud.segments[idx] != c.segment_id
-                if np.any(swept_cloud.contains(p_G[others])) or np.any(swept_target.contains(p_G[~others])):
+                if np.any(swept_cloud.contains(p_G[others])):
                     return Reason.HAND_COLLIDES_WITH_CLOUD
+                if np.any(swept_target.contains(p_G[~others])):
+                    return Reason.HAND_COLLIDES_WITH_TARGET
                 if np.any(between.contains(p_G[others])):
                     return Reason.OTHER_OBJECT_BETWEEN_FINGERS
             elif np.any(swept_cloud.contains(p_G)):

@@ -132,7 +132,8 @@ def test_feasible_grasps_are_ranked_by_score(filtered):
 
 
 def test_ik_runs_only_for_survivors_of_the_cheap_checks(filtered):
-    cheap = {Reason.HAND_COLLIDES_WITH_TABLE, Reason.HAND_COLLIDES_WITH_CLOUD, Reason.HAND_COLLIDES_WITH_OBSTACLE,
+    cheap = {Reason.HAND_COLLIDES_WITH_TABLE, Reason.HAND_COLLIDES_WITH_CLOUD, Reason.HAND_COLLIDES_WITH_TARGET,
+             Reason.HAND_COLLIDES_WITH_OBSTACLE,
              Reason.OTHER_OBJECT_BETWEEN_FINGERS, Reason.APPROACH_FROM_BELOW, Reason.OUT_OF_REACH}
     n_survivors = sum(c.reason not in cheap for c in filtered.candidates)
     # At most 3 solves (grasp, pre-grasp, lift) per twin per survivor.
@@ -270,7 +271,10 @@ def test_too_narrow_width_is_retried_fully_open(scene, cloud, filtered):
     grasps = GraspSet(X, np.array([0.03]), np.ones(1), X[:, :3, 3], np.array([1]), "W")
     strict = filter_grasps(scene, grasps, scene.q_nominal, points, segments=segments,
                            config=FilterConfig(open_wide_retry=False))
-    assert strict.reasons == [Reason.HAND_COLLIDES_WITH_CLOUD.value]
+    # The finger is inside the grasped box's own points: a reason of its own, not the neighbours' one.
+    assert strict.reasons == [Reason.HAND_COLLIDES_WITH_TARGET.value]
+    unlabelled = filter_grasps(scene, grasps, scene.q_nominal, points, config=FilterConfig(open_wide_retry=False))
+    assert unlabelled.reasons == [Reason.HAND_COLLIDES_WITH_CLOUD.value]
 
 
 def _filter_system_on(view, target, grasps_W):
