@@ -6,10 +6,14 @@ rearranging (the scene is perceived again before a second attempt); a target sti
 the table after its attempts is removed and the next one follows; an object knocked
 off the table counts against the attempt that did it (and leaves the scene).
 
+A second attempt does not execute again a grasp that the first executed and lost (FilterConfig's
+tried_distance, tried_angle): it sees the same scene, and would otherwise choose the same grasp.
+
 Every attempt is simulated in a fresh station built from the scene with the objects
 that remain, at the poses where the previous attempt left them, so an attempt is a
-pure function of (scene, poses, target, seed). Each attempt appends one line to a
-JSONL file, including the object poses it left behind; rerunning resumes from there.
+pure function of (scene, poses, target, seed, the grasps its target lost before). Each
+attempt appends one line to a JSONL file, including the object poses it left behind;
+rerunning resumes from there.
 """
 
 import dataclasses
@@ -155,18 +159,20 @@ class AttemptResult:
 
 
 def make_pick_diagram(scene: Scenario, target: str, generator, seed: int = 0, meshcat=None, time_origin: float = 0.0,
-                      observer=None) -> tuple[Diagram, Station, PickSequencer]:
+                      observer=None, tried_X_WG=None) -> tuple[Diagram, Station, PickSequencer]:
     """One attempt's diagram: the station (plant, scene graph, cameras, controllers) -> perception (the first
     camera's segmented cloud, `target` as segment 0) -> grasp generator (``generator.predict``, see
     make_grasp_generator, with ``seed``) -> grasp filter -> planner -> the pick sequencer (the state machine)
-    -> the station's arm and hand commands. ``observer``: see PickSequencer."""
+    -> the station's arm and hand commands. ``observer``: see PickSequencer. ``tried_X_WG``: (K, 4, 4) grasps
+    that earlier attempts on `target` executed and lost, which the filter does not choose again."""
     station = make_station(scene, meshcat=meshcat, time_origin=time_origin)
     planning = make_planning_scene(scene)
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)
     perception = builder.AddNamedSystem("perception", PerceptionSystem.for_station(station, target))
     grasps = builder.AddNamedSystem("grasp_generator", GraspGeneratorSystem(generator, seed=seed))
-    grasp_filter = builder.AddNamedSystem("grasp_filter", GraspFilterSystem(planning, scene.filter, MAX_PLANS))
+    grasp_filter = builder.AddNamedSystem("grasp_filter", GraspFilterSystem(planning, scene.filter, MAX_PLANS,
+                                                                            tried_X_WG))
     planner = builder.AddNamedSystem("planner", PickPlannerSystem(planning, scene.planner, MAX_PLANS))
     sequencer = builder.AddNamedSystem("sequencer", PickSequencer(
         planning, target, scene.robot.initial_positions, scene.planner, observer=observer))
@@ -196,16 +202,18 @@ def make_pick_diagram(scene: Scenario, target: str, generator, seed: int = 0, me
 
 
 def run_attempt(scenario: Scenario, scene_name: str, poses: dict[str, list[float]], target: str, attempt: int,
-                generator, seed: int, max_time: float = 60.0, meshcat=None, start_time: float = 0.0) -> AttemptResult:
+                generator, seed: int, max_time: float = 60.0, meshcat=None, start_time: float = 0.0,
+                tried_X_WG=None) -> AttemptResult:
     """Simulates one attempt on `target` with the objects at `poses`, from simulated time `start_time`
-    (a multiple of 1 s: attempts recorded one after the other into one Meshcat animation)."""
+    (a multiple of 1 s: attempts recorded one after the other into one Meshcat animation); `tried_X_WG`: see
+    make_pick_diagram."""
     t_wall = time.perf_counter()
     scene = scene_with_poses(scenario, poses)
     if meshcat is not None:  # keep what earlier attempts showed (e.g. objects in the bin)
         scene.visualization.delete_on_initialization_event = False
     observer = make_observer(meshcat, scene.reasoning, f"{scene_name}_{target}_{attempt}")
     diagram, station, sequencer = make_pick_diagram(scene, target, generator, seed, meshcat=meshcat,
-                                                    time_origin=start_time, observer=observer)
+                                                    time_origin=start_time, observer=observer, tried_X_WG=tried_X_WG)
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     plant = station.plant
@@ -283,6 +291,13 @@ def initial_poses(scenario: Scenario) -> dict[str, list[float]]:
     return {o.name: _pose_list(o.X_WO.GetDeterministicValue()) for o in scenario.objects}
 
 
+def tried_grasps(rows: list[dict], target: str) -> np.ndarray:
+    """(K, 4, 4) X_WG of the grasps that the attempts in `rows` on `target` executed without success."""
+    X = [r["record"]["grasp"]["X_WG"] for r in rows
+         if r["target"] == target and not r["success"] and r["record"].get("grasp", {}).get("X_WG")]
+    return np.asarray(X, dtype=float).reshape(-1, 4, 4)
+
+
 def run_scene(scene_path: Path, scene_index: int, generator: str, config: ExperimentConfig, results: Path,
               record_dir: Path | None = None, progress=None, commit: str = "", meshcat=None) -> list[dict]:
     """Runs (or resumes) the protocol on one scene; appends each attempt to `results` (JSONL), tagged with
@@ -322,7 +337,8 @@ def run_scene(scene_path: Path, scene_index: int, generator: str, config: Experi
                 grasp_generator = make_grasp_generator(scenario.grasp_generator, generator)
             seed = attempt_seed(config.seed, scene_index, target_index, attempt)
             result = run_attempt(scenario, scene_name, poses, target, attempt, grasp_generator, seed,
-                                 config.max_attempt_time, meshcat=meshcat, start_time=clock)
+                                 config.max_attempt_time, meshcat=meshcat, start_time=clock,
+                                 tried_X_WG=tried_grasps(out, target))
             if meshcat is not None:
                 clock += float(np.ceil(result.sim_time)) + 1.0
             row = result.to_json()

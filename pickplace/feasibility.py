@@ -16,6 +16,8 @@ cheapest checks first:
    segments: `lift_collides_with_cloud`); with `open_wide_retry`, a grasp whose hand hits the cloud or
    the target is checked once more with the hand fully open (a predicted width that is too small puts a
    finger inside the object), and keeps that opening (`GraspCandidate.opening`) if it passes;
+   Before all of these, with `tried` (the grasps earlier attempts on the target executed and lost), a
+   candidate within `tried_distance` and `tried_angle` of one of them is `tried_before`;
 4. only for survivors, in score order: Drake InverseKinematics to the grasp (seeded from the current
    and the nominal configuration, cost: joint distance from the current one; first `ik_joint_margin`
    inside every joint limit, then at the limits: a wrist at its limit needs large joint steps to the
@@ -76,6 +78,7 @@ class Reason(str, Enum):
     IK_FAILED_LIFT = "ik_failed_lift"
     ARM_IN_COLLISION = "arm_in_collision"
     ARM_COLLIDES_WITH_CLOUD = "arm_collides_with_cloud"
+    TRIED_BEFORE = "tried_before"
     NOT_EVALUATED = "not_evaluated"
 
     def __str__(self) -> str:
@@ -328,6 +331,23 @@ def lift_pose(X_WG: np.ndarray, height: float) -> np.ndarray:
     return X
 
 
+def repeats_of(X_WG: np.ndarray, tried, distance: float, angle: float) -> np.ndarray:
+    """(N,) mask of the grasps X_WG (N, 4, 4) whose pad centre lies within `distance` [m] of that of one of
+    the `tried` grasps (K, 4, 4) with a rotation between them of less than `angle` [rad], either twin."""
+    X_WG = np.asarray(X_WG, dtype=float).reshape(-1, 4, 4)
+    tried = np.zeros((0, 4, 4)) if tried is None else np.asarray(tried, dtype=float).reshape(-1, 4, 4)
+    if not len(tried) or not len(X_WG) or distance <= 0 or angle <= 0:
+        return np.zeros(len(X_WG), dtype=bool)
+    pads = X_WG[:, :3, 3] + BASELINE_DEPTH * X_WG[:, :3, 2]
+    tried_pads = tried[:, :3, 3] + BASELINE_DEPTH * tried[:, :3, 2]
+    near = np.linalg.norm(pads[:, None] - tried_pads[None], axis=2) < distance          # (N, K)
+    R = np.einsum("kji,njl->nkil", tried[:, :3, :3], X_WG[:, :3, :3])                   # R_tried^T R
+    trace = np.einsum("nkii->nk", R)
+    twin_trace = R[..., 2, 2] - R[..., 0, 0] - R[..., 1, 1]                               # of R Rz(pi)
+    cos = (np.maximum(trace, twin_trace) - 1) / 2
+    return np.any(near & (cos > np.cos(angle)), axis=1)
+
+
 def twin_pose(X_WG: np.ndarray) -> np.ndarray:
     """The same grasp with the hand turned by pi about its approach axis."""
     return X_WG @ np.diag([-1.0, -1.0, 1.0, 1.0])
@@ -336,7 +356,7 @@ def twin_pose(X_WG: np.ndarray) -> np.ndarray:
 def filter_grasps(scene: PlanningScene, grasps, q_current, cloud=None, *, segments=None,
                   config: FilterConfig | None = None, q_nominal=None, max_feasible: int | None = None,
                   X_WF=None, scene_cloud: SceneCloud | None = None,
-                  time_limit: float | None = None) -> FilterResult:
+                  time_limit: float | None = None, tried=None) -> FilterResult:
     """Ranks the reachable, collision-free grasps of `grasps` (GraspSet, or (N, 4, 4) X_WG).
 
     `cloud` (with optional per-point `segments`) is the observed scene; it is cleaned with
@@ -344,7 +364,8 @@ def filter_grasps(scene: PlanningScene, grasps, q_current, cloud=None, *, segmen
     given. A GraspSet in another frame F needs X_WF. `max_feasible` (default config.max_feasible,
     0 = all) caps the number of feasible grasps searched for. With `time_limit` [s of this process's CPU
     time, so that machine load does not change the result] the IK stage stops there; the grasps it did
-    not reach stay `not_evaluated`.
+    not reach stay `not_evaluated`. `tried`: (K, 4, 4) X_WG of grasps executed on this target before, without
+    success; candidates that repeat one (config.tried_distance, tried_angle) are `tried_before`.
     """
     config = config or FilterConfig()
     timings = {"cloud": 0.0, "cheap_checks": 0.0, "ik": 0.0, "arm_checks": 0.0}
@@ -381,8 +402,12 @@ def filter_grasps(scene: PlanningScene, grasps, q_current, cloud=None, *, segmen
     shapes: dict[float, tuple[HandShape, HandShape, HandShape]] = {}
     X_WB = scene.plant.GetFrameByName("panda_link0", scene.robot).CalcPoseInWorld(scene.plant_context)
     shoulder_W = X_WB.multiply(SHOULDER_B)
+    repeats = repeats_of(X_all, tried, config.tried_distance, config.tried_angle)
     for i in order:
         c = candidates[i]
+        if repeats[i]:
+            c.reason = Reason.TRIED_BEFORE
+            continue
         reason = _cheap_checks(c, scene, scene_cloud, config, shapes, shoulder_W)
         if reason in _HAND_IN_CLOUD and config.open_wide_retry and c.opening < MAX_OPENING:
             narrow, c.opening = c.opening, MAX_OPENING
@@ -591,9 +616,13 @@ class GraspFilterSystem(LeafSystem):
     output ``feasible`` (FilterOutput). Only grasps on segment 0 are filtered; the lift height is set per
     view (lift_for_scene); at most ``max_feasible`` feasible grasps are searched for."""
 
-    def __init__(self, scene: PlanningScene, config: FilterConfig | None = None, max_feasible: int = 5):
+    def __init__(self, scene: PlanningScene, config: FilterConfig | None = None, max_feasible: int = 5,
+                 tried_X_WG=None):
+        """`tried_X_WG`: (K, 4, 4) grasps that earlier attempts on this target executed and lost (see
+        filter_grasps' `tried`)."""
         super().__init__()
         self._scene, self._config, self._max_feasible = scene, config or FilterConfig(), max_feasible
+        self._tried = None if tried_X_WG is None else np.asarray(tried_X_WG, dtype=float).reshape(-1, 4, 4)
         self.DeclareAbstractInputPort("grasps_W", AbstractValue.Make(GraspSet.empty("W")))
         self.DeclareAbstractInputPort("point_cloud", AbstractValue.Make(PointCloud()))
         self.DeclareAbstractInputPort("segments", AbstractValue.Make(np.zeros(0, np.int64)))
@@ -619,5 +648,5 @@ class GraspFilterSystem(LeafSystem):
         result = None
         if len(grasps):
             result = filter_grasps(self._scene, grasps, q, scene_cloud=cloud_W, config=config,
-                                   max_feasible=self._max_feasible)
+                                   max_feasible=self._max_feasible, tried=self._tried)
         output.set_value(FilterOutput(grasps, cloud_W, config, result))

@@ -199,7 +199,8 @@ class FilterConfig:
                                               "arm_cloud_margin", "arm_clearance")},
         "max_approach_up": Range(-1.0, 1.0), "max_feasible": Range(0, 100000),
         "ik_position_tolerance": Range(0.0, 0.1, "m", True), "ik_orientation_tolerance": Range(0.0, 1.0, "rad", True),
-        "max_approach_joint_step": Range(0.0, 2 * math.pi, "rad", True), "ik_joint_margin": Range(0.0, 0.5, "rad")}
+        "max_approach_joint_step": Range(0.0, 2 * math.pi, "rad", True), "ik_joint_margin": Range(0.0, 0.5, "rad"),
+        "tried_distance": Range(0.0, 0.2, "m"), "tried_angle": Range(0.0, math.pi, "rad")}
     pregrasp_distance: float = 0.10  # [m] back along the approach
     lift_height: float = 0.15  # [m] straight up from the grasp (the sequencer raises it above tall clutter)
     hand_margin: float = 0.004  # [m] hand boxes grown by this for the point-cloud check
@@ -218,6 +219,12 @@ class FilterConfig:
     # a wrist at its limit needs large joint steps to the pre-grasp and the lift (0.15 chosen on paired
     # replays of the experiment's first attempts: 44 picks against 40 at 0; BENCHMARKS.md).
     ik_joint_margin: float = 0.15
+    # A grasp the same target's earlier attempt executed and lost (the experiment's second attempt sees the
+    # same scene and would choose it again) is not tried twice: candidates whose pad centre lies within
+    # tried_distance [m] of it, turned by less than tried_angle [rad] (up to the hand's symmetry), are
+    # `tried_before`. 0 and 0: no memory.
+    tried_distance: float = 0.03
+    tried_angle: float = 0.26
 
 
 @dataclass

@@ -12,9 +12,11 @@ from pickplace.experiment import (
     run_attempt,
     run_experiment,
     summarize,
+    tried_grasps,
 )
 from pickplace.report import code_versions, write_report
-from pickplace.scenario import ScenarioError, load_scenario
+from pickplace.feasibility import repeats_of
+from pickplace.scenario import FilterConfig, ScenarioError, load_scenario
 from pickplace.sequencer import make_grasp_generator
 
 CAUSES = {"success", "no_grasp_on_target", "none_feasible", "planning_failed", "missed", "dropped", "dropped_off_table",
@@ -123,6 +125,33 @@ def test_same_seed_same_outcome(smoke_run, repo):
     assert again["poses_after"].keys() == first["poses_after"].keys()
     for name in first["poses_after"]:
         np.testing.assert_allclose(again["poses_after"][name], first["poses_after"][name], atol=1e-4)
+
+
+def test_an_attempt_does_not_execute_a_lost_grasp_again(smoke_run, repo):
+    """The first attempt's scene again, told that its executed grasp was lost: that grasp is `tried_before`
+    and another one is executed."""
+    _, rows = smoke_run
+    first = rows[0]
+    scenario = load_scenario(repo / "scenarios" / "smoke.yaml")
+    generator = make_grasp_generator(scenario.grasp_generator, "antipodal")
+    lost = np.asarray(first["record"]["grasp"]["X_WG"])[None]
+    again = run_attempt(scenario, "smoke", initial_poses(scenario), first["target"], 2, generator, seed=first["seed"],
+                        max_time=40.0, tried_X_WG=lost).to_json()
+    assert again["record"]["reasons"].get("tried_before", 0) >= 1
+    if again["record"]["grasp"]:
+        config = FilterConfig()
+        assert not repeats_of(np.asarray(again["record"]["grasp"]["X_WG"])[None], lost, config.tried_distance,
+                              config.tried_angle)[0]
+
+
+def test_tried_grasps_are_the_lost_executed_ones():
+    X = np.eye(4).tolist()
+    rows = [{"target": "a", "success": False, "record": {"grasp": {"X_WG": X}}},
+            {"target": "a", "success": False, "record": {"grasp": {}}},        # stopped before executing
+            {"target": "b", "success": False, "record": {"grasp": {"X_WG": X}}},
+            {"target": "a", "success": True, "record": {"grasp": {"X_WG": X}}}]
+    assert tried_grasps(rows, "a").shape == (1, 4, 4)
+    assert tried_grasps(rows, "c").shape == (0, 4, 4)
 
 
 def test_ray_executor_runs_the_protocol(tmp_path, repo):

@@ -1,7 +1,9 @@
 """The grasp feasibility filter alone, on a constructed scene: two boxes on the table as a point cloud."""
 import numpy as np
 import pytest
-from pydrake.math import RigidTransform
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pydrake.math import RigidTransform, RollPitchYaw
 
 from grasping.gripper import BASELINE_DEPTH, MAX_OPENING
 from grasping.types import GraspSet
@@ -14,6 +16,7 @@ from pickplace.feasibility import (
     filter_grasps,
     lift_pose,
     pregrasp_pose,
+    repeats_of,
     solve_ik,
     twin_pose,
 )
@@ -333,3 +336,56 @@ def test_the_filter_system_refuses_grasps_in_another_frame_and_mismatched_segmen
         system.GetOutputPort("feasible").Eval(context)
     system.GetInputPort("segments").FixValue(context, view.segments("apple"))
     assert system.GetOutputPort("feasible").Eval(context).result is None  # nothing to filter
+
+
+def _turned_about_approach(X, angle):
+    """X turned by `angle` about its approach axis through its pad centre."""
+    c, s = np.cos(angle), np.sin(angle)
+    Rz = np.eye(4)
+    Rz[:2, :2] = [[c, -s], [s, c]]
+    pad = np.eye(4)
+    pad[2, 3] = BASELINE_DEPTH
+    return X @ pad @ Rz @ np.linalg.inv(pad)
+
+
+def test_repeats_of_the_grasps_an_attempt_lost():
+    """The same grasp, its twin and small changes repeat it; a shifted or turned one does not."""
+    X = top_down(A_CENTER + [0, 0, 0.03], np.pi / 2)
+    moved = X.copy()
+    moved[:3, 3] += [0.04, 0.0, 0.0]
+    slid = X.copy()
+    slid[:3, 3] += [0.0, 0.01, 0.01]
+    candidates = np.array([X, twin_pose(X), slid, _turned_about_approach(X, np.radians(10)), moved,
+                           _turned_about_approach(X, np.radians(30)), _turned_about_approach(X, np.radians(150)),
+                           _turned_about_approach(X, np.radians(170))])  # 30 and 10 deg from the twin
+    assert repeats_of(candidates, X[None], 0.03, np.radians(15)).tolist() == [True, True, True, True, False,
+                                                                              False, False, True]
+    assert not repeats_of(candidates, X[None], 0.0, np.radians(15)).any()  # 0: no memory
+    assert not repeats_of(candidates, None, 0.03, np.radians(15)).any()
+    assert repeats_of(candidates[:0], X[None], 0.03, np.radians(15)).shape == (0,)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(-np.pi, np.pi), st.floats(-1.5, 1.5), st.floats(-np.pi, np.pi))
+def test_every_grasp_repeats_itself_and_not_a_far_one(roll, pitch, yaw):
+    X = RigidTransform(RollPitchYaw(roll, pitch, yaw), [0.5, 0.1, 0.2]).GetAsMatrix4()
+    far = X.copy()
+    far[:3, 3] += 0.05
+    assert repeats_of(np.array([X, twin_pose(X), far]), X[None], 0.03, 0.26).tolist() == [True, True, False]
+
+
+def test_a_grasp_lost_before_is_not_chosen_again(scene, cloud):
+    """The box's feasible top-down grasp, once tried, is `tried_before`; its neighbour 4 cm along stays."""
+    points, segments = cloud
+    X = top_down(A_CENTER + [0, 0, 0.03], np.pi / 2)
+    along = _turned_about_approach(X, np.pi / 2)
+    grasps = GraspSet(np.array([X, along]), np.array([0.05, 0.05]), np.array([1.0, 0.9]), np.zeros((2, 3)),
+                      np.array([1, 1]), "W")
+    fresh = filter_grasps(scene, grasps, scene.q_nominal, points, segments=segments)
+    again = filter_grasps(scene, grasps, scene.q_nominal, points, segments=segments, tried=X[None])
+    assert fresh.reasons[0] == Reason.FEASIBLE.value
+    assert again.reasons[0] == Reason.TRIED_BEFORE.value
+    assert again.reasons[1] == fresh.reasons[1]
+    off = filter_grasps(scene, grasps, scene.q_nominal, points, segments=segments, tried=X[None],
+                        config=FilterConfig(tried_distance=0.0))
+    assert off.reasons == fresh.reasons
