@@ -2,6 +2,7 @@
 breakdown, failure causes, timings, PNG plots; next to each other for every generator run."""
 from __future__ import annotations
 
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -72,6 +73,15 @@ def code_versions(rows: dict[str, list[dict]]) -> dict[str, list[str]]:
     return {g: sorted({r.get("commit") or "unrecorded" for r in rs}) for g, rs in rows.items()}
 
 
+def filter_rejections(rows: list[dict]) -> Counter:
+    """The filter's reasons (pickplace.feasibility.Reason values) summed over the `none_feasible` attempts."""
+    counts = Counter()
+    for r in rows:
+        if r.get("cause") == "none_feasible":
+            counts.update(r.get("record", {}).get("reasons", {}))
+    return counts
+
+
 def write_report(results_dir: Path, summaries: dict[str, dict], rows: dict[str, list[dict]],
                  visible: dict[tuple[str, str], float] | None = None, wall_times: dict[str, dict] | None = None
                  ) -> Path:
@@ -116,6 +126,12 @@ def write_report(results_dir: Path, summaries: dict[str, dict], rows: dict[str, 
         causes = s["total"]["failure_causes"]
         lines.append(f"- {g}: " + (", ".join(f"{c} {n}" for c, n in sorted(causes.items(), key=lambda x: -x[1]))
                                    or "none"))
+    for g in summaries:
+        rejected = filter_rejections(rows.get(g, []))
+        if rejected:
+            total = sum(rejected.values())
+            lines.append(f"  - {g}, what rejected the grasps of its `none_feasible` attempts: " + ", ".join(
+                f"{reason} {100 * n / total:.0f} %" for reason, n in rejected.most_common()) + f" (of {total})")
     moved = ", ".join(f"{g} {s['total'].get('displacing_attempts', 0)} of {s['total']['attempts']}"
                       for g, s in summaries.items())
     lines += ["", f"Attempts that moved another object by more than {DISPLACED * 100:g} cm (whatever their outcome): "

@@ -14,7 +14,7 @@ from pickplace.experiment import (
     summarize,
     tried_grasps,
 )
-from pickplace.report import code_versions, write_report
+from pickplace.report import code_versions, filter_rejections, write_report
 from pickplace.feasibility import repeats_of
 from pickplace.scenario import FilterConfig, ScenarioError, load_scenario
 from pickplace.sequencer import make_grasp_generator
@@ -110,6 +110,21 @@ def test_summary_and_report(smoke_run, repo):
     assert f"more than 2 cm (whatever their outcome): antipodal {total['displacing_attempts']} of {len(rows)}." in text
     for png in ("success_per_scene.png", "stage_times.png"):
         assert (out.parent / png).stat().st_size > 5000
+
+
+def test_report_says_what_rejected_the_grasps_of_none_feasible_attempts(smoke_run, tmp_path):
+    _, rows = smoke_run
+    reasons = [{"hand_collides_with_cloud": 30, "hand_collides_with_target": 10},
+               {"hand_collides_with_cloud": 50, "ik_failed_lift": 10}]
+    stuck = [dict(rows[0], cause="none_feasible", success=False, record=dict(rows[0]["record"], reasons=r))
+             for r in reasons]
+    others = [r for r in rows if r["cause"] != "none_feasible"]
+    assert filter_rejections(stuck + others) == {"hand_collides_with_cloud": 80, "hand_collides_with_target": 10,
+                                                 "ik_failed_lift": 10}
+    summary = summarize(stuck, {"smoke": ["tomato_soup_can", "sugar_box"]})
+    text = write_report(tmp_path, {"antipodal": summary}, {"antipodal": stuck}).read_text()
+    assert ("antipodal, what rejected the grasps of its `none_feasible` attempts: hand_collides_with_cloud 80 %, "
+            "hand_collides_with_target 10 %, ik_failed_lift 10 % (of 100)") in text
 
 
 def test_same_seed_same_outcome(smoke_run, repo):
