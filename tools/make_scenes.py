@@ -3,7 +3,7 @@
 The Contact-GraspNet robot study used 9 packed table-top scenes with 51 targets over
 about 23 distinct objects, picked in a fixed random order. This script places each
 scene's objects (a fixed list per scene, below) upright in their resting pose at
-random yaws inside the workspace in front of the Panda, packed with 1-3 cm gaps
+random yaws inside the workspace in front of the Panda, packed with 0.4-1.5 cm gaps (GAP)
 (rejection sampling on footprint rectangles), checks in simulation that every object
 settles (< 5 mm motion over 1.5 s), draws a seeded pick order, and measures with the
 scene camera how much of each target is visible (at least 20%, else it resamples) (label pixels in the scene / label
