@@ -222,7 +222,7 @@ class FilterConfig:
     # A grasp the same target's earlier attempt executed and lost (the experiment's second attempt sees the
     # same scene and would choose it again) is not tried twice: candidates whose pad centre lies within
     # tried_distance [m] of it, turned by less than tried_angle [rad] (up to the hand's symmetry), are
-    # `tried_before`. 0 and 0: no memory.
+    # `tried_before`. Either at 0: no memory.
     tried_distance: float = 0.03
     tried_angle: float = 0.26
 
