@@ -85,7 +85,7 @@ def _evaluation_meshes():
         mesh_file = folder / "visual.obj"
         if mesh_file.is_file():
             names[folder.name] = mesh_file
-    for scenario in sorted((REPO / "scenarios").glob("*.yaml")):
+    for scenario in sorted((REPO / "scenarios").rglob("*.yaml")):
         data = yaml.safe_load(scenario.read_text().replace("!Rpy", "").replace("!FocalLength", ""))
         for entry in (data or {}).get("objects", []) or []:
             model = str(entry.get("model", ""))
