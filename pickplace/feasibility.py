@@ -15,9 +15,9 @@ cheapest checks first:
    segment there give `other_object_between_fingers`, and the lift is checked against the other
    segments: `lift_collides_with_cloud`); with `open_wide_retry`, a grasp whose hand hits the cloud or
    the target is checked once more with the hand fully open (a predicted width that is too small puts a
-   finger inside the object), and keeps that opening (`GraspCandidate.opening`) if it passes;
-   Before all of these, with `tried` (the grasps earlier attempts on the target executed and lost), a
-   candidate within `tried_distance` and `tried_angle` of one of them is `tried_before`;
+   finger inside the object), and keeps that opening (`GraspCandidate.opening`) if it passes
+   (before all of these, with `tried`, the grasps earlier attempts on the target executed and lost, a
+   candidate within `tried_distance` and `tried_angle` of one of them is `tried_before`);
 4. only for survivors, in score order: Drake InverseKinematics to the grasp (seeded from the current
    and the nominal configuration, cost: joint distance from the current one; first `ik_joint_margin`
    inside every joint limit, then at the limits: a wrist at its limit needs large joint steps to the
@@ -622,7 +622,7 @@ class GraspFilterSystem(LeafSystem):
         filter_grasps' `tried`)."""
         super().__init__()
         self._scene, self._config, self._max_feasible = scene, config or FilterConfig(), max_feasible
-        self._tried = None if tried_X_WG is None else np.asarray(tried_X_WG, dtype=float).reshape(-1, 4, 4)
+        self._tried = tried_X_WG
         self.DeclareAbstractInputPort("grasps_W", AbstractValue.Make(GraspSet.empty("W")))
         self.DeclareAbstractInputPort("point_cloud", AbstractValue.Make(PointCloud()))
         self.DeclareAbstractInputPort("segments", AbstractValue.Make(np.zeros(0, np.int64)))

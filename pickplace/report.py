@@ -126,7 +126,6 @@ def write_report(results_dir: Path, summaries: dict[str, dict], rows: dict[str, 
         causes = s["total"]["failure_causes"]
         lines.append(f"- {g}: " + (", ".join(f"{c} {n}" for c, n in sorted(causes.items(), key=lambda x: -x[1]))
                                    or "none"))
-    for g in summaries:
         rejected = filter_rejections(rows.get(g, []))
         if rejected:
             total = sum(rejected.values())
